@@ -127,7 +127,8 @@ def bench_update() -> None:
         rate_w, rate_c = (2 * 256**3 * n_mm / t for t in res["matmul"])
         floor_w, floor_c = flops / rate_w, flops / rate_c
         if threads == 1:
-            row("float32 matmul rate, 256^3, 1 thread", f"{rate_w / 1e9:.1f} GFLOP/s", f"(CPU time: {rate_c / 1e9:.1f})")
+            row("float32 matmul rate, 256^3, 1 thread", f"{rate_w / 1e9:.1f} GFLOP/s",
+                f"(CPU time: {rate_c / 1e9:.1f})")
             row("matrix FLOPs of one update (FlopCounterMode)", f"{flops / 1e9:.3f} GFLOP")
         row(f"floor of one update at {threads} thread(s)", f"{floor_w * 1e3:.2f} ms",
             f"({rate_w / 1e9:.0f} GFLOP/s; CPU time {floor_c * 1e3:.2f} ms)")
@@ -136,7 +137,7 @@ def bench_update() -> None:
             w, c = per[p]
             note = f"{w / floor_w:.2f}x floor (CPU time {c * 1e3:.2f} ms, {c / floor_c:.2f}x)"
             if p != "float32":
-                note += f"; {w / t32:.2f}x float32"
+                note += f"; {w / t32:.2f}x float32 (CPU time {c / per['float32'][1]:.2f}x)"
             row(f"ours td3.precision={p}: one update, {threads} thread(s)", f"{w * 1e3:.2f} ms", note)
         if "sb3" in per:
             w, c = per["sb3"]

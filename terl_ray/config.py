@@ -59,8 +59,10 @@ class TD3Config:
     torch_threads: int = 1
     """Torch intra-op threads per learner process (1 is fastest for 256-wide nets)."""
     precision: str = "float32"
-    """Matrix products of the TD3 update: 'float32', or 'bf16' (torch.autocast to bfloat16,
-    float32 master weights, gradients and Adam state; faster on CPUs with AMX/AVX512-BF16)."""
+    """Matrix products of the TD3 update: 'float32' (exact TD3), or 'bf16' (torch.autocast to
+    bfloat16; float32 master weights, gradients, Adam state and critic output layer, so Q
+    and the TD error are float32): ~0.8x the float32 update time on a CPU with AMX, and it
+    learned Pendulum-v1 as well as float32 (8 seeds, 10k steps)."""
 
 
 @dataclass(frozen=True)

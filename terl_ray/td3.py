@@ -20,20 +20,28 @@ floor. Hence:
 - forward *and backward* are written out by hand on plain tensors that alias the
   parameters (no autograd graph): the ReLU backward runs in place
   (``threshold_backward`` into the incoming gradient), no gradient is formed that the
-  step does not use (the actor step forms none for the critic, and none for the critic's
-  first-layer input), the bias gradients are plain sums, and the TD target terms that
-  only depend on the batch (``[obs, act]``, ``discount * (1 - term)``) are formed for all
-  k batches at once;
+  step does not use (the actor step forms no critic weight gradient and, of Q1's input
+  gradient, only the action columns; the critic step none for its input), the bias
+  gradients are plain sums, and the TD target terms that only depend on the batch
+  (``[obs, act]``, ``discount * (1 - term)``) are formed for all k batches at once;
 - Adam is the optimiser's own fused kernel (``torch._fused_adam_``), called on the
-  optimiser's own state tensors, so ``Optimizer.step``'s per-call bookkeeping is skipped
-  while the state stays a ``torch.optim.Adam`` state (checkpoints unchanged); both
+  optimiser's own state tensors, so ``Optimizer.step``'s per-call bookkeeping (as long as
+  the kernel, on the critic) is skipped while the state stays a ``torch.optim.Adam``
+  state (checkpoints unchanged; on CPU fused Adam is ~2.3x faster than foreach); both
   polyak steps are one ``torch._foreach_lerp_``;
 - ``updates(k)`` takes all k batches at once and never syncs with the host inside the
   loop (the losses are read once, at the end).
 
-``td3.precision = 'bf16'`` runs every matrix product of the update (forward and
-backward) under ``torch.autocast(dtype=torch.bfloat16)``, with float32 master weights,
-gradients, TD errors and Adam state.
+``td3.precision = 'bf16'`` runs the matrix products of the update (forward and backward)
+under ``torch.autocast(dtype=torch.bfloat16)``, with float32 master weights, gradients
+and Adam state; the critics' output layer stays float32, so Q, the TD target and the TD
+error are float32 (see ``_q_head``).
+
+Measured on the reference CPU (Xeon with AMX, one thread) and not kept, because not
+faster: ``torch.compile`` of the three functions below (inductor, default and
+max-autotune: 0-9% slower than eager, 40-55 s to compile); two 2D products per critic
+instead of the batched ones; a bmm plus an in-place bias add instead of ``baddbmm``;
+preallocated ``out=`` buffers (within noise, and ``out=`` does not mix with autocast).
 """
 
 from __future__ import annotations
@@ -213,25 +221,15 @@ def _actor_forward(layers, obs, keep: bool):
     return h.tanh_(), hs
 
 
-def _twin_hidden(layers, x, keep: bool):
-    """The hidden layers of both critics on the same input ``x`` (B, in): ReLU(h @ W + b),
-    each (2, B, H). (A bmm then the bias added in place is a little faster on CPU than
-    baddbmm, which first copies the broadcast bias into its output.)"""
-    h = x.expand(2, -1, -1)
-    hs = [h]
-    for w, b in layers[:-1]:
-        h = torch.bmm(h, w)
-        h = h.add_(b.to(h.dtype)).relu_()  # (same dtypes: a mixed bf16 += fp32 add is slow)
-        if keep:
-            hs.append(h)
-    return h, hs
-
-
-def _twin_out(layer, h):
-    """The output layer (H -> 1) of each critic: two (B, H) @ (H, 1) products (a batched
-    product with one output column is several times slower)."""
-    w, b = layer
-    return torch.addmm(b[0, 0], h[0], w[0]), torch.addmm(b[1, 0], h[1], w[1])
+def _q_head(b, h, w):
+    """The critics' output layer, Q = h @ W + b (2, B, 1), always in float32: under bf16
+    autocast the hidden activations h are bfloat16, and a bfloat16 Q (8 significant bits:
+    a spacing of 4 at |Q| = 1000) would drown the TD error in rounding. This layer is a
+    matrix-vector product, so float32 costs nothing here but casting h."""
+    if h.dtype == w.dtype:
+        return torch.baddbmm(b, h, w)
+    with torch.autocast(h.device.type, enabled=False):
+        return torch.baddbmm(b, h.to(w.dtype), w)
 
 
 def _target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip, scale, bias, low, high):
@@ -242,9 +240,10 @@ def _target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip,
     t, _ = _actor_forward(actor_t, next_obs, keep=False)
     a = torch.addcmul(bias, t, scale).add_(noise)
     a = torch.clamp_(a, low, high)
-    h, _ = _twin_hidden(critic_t, torch.cat([next_obs, a], dim=1), keep=False)
-    q1, q2 = _twin_out(critic_t[-1], h)
-    return torch.addcmul(rew, nd, torch.minimum(q1, q2))
+    h = torch.cat([next_obs, a], dim=1).expand(2, -1, -1)
+    for w, b in critic_t[:-1]:
+        h = torch.baddbmm(b, h, w).relu_()
+    return torch.addcmul(rew, nd, _q_head(critic_t[-1][1], h, critic_t[-1][0]).amin(dim=0))
 
 
 def _critic_grads(critic, critic_wt, x, y):
@@ -253,17 +252,17 @@ def _critic_grads(critic, critic_wt, x, y):
 
     ``x`` = [obs, act] (B, in); ``critic_wt`` holds each W transposed, (2, out, in)."""
     n = x.shape[0]
-    h, hs = _twin_hidden(critic, x, keep=True)
-    # Q - y, (2, B, 1), in float32 also when Q is bfloat16 (autocast).
-    d = torch.sub(torch.stack(_twin_out(critic[-1], h)), y)
+    h = x.expand(2, -1, -1)
+    hs = [h]
+    last = len(critic) - 1
+    for w, b in critic[:-1]:
+        h = torch.baddbmm(b, h, w).relu_()
+        hs.append(h)
+    d = _q_head(critic[-1][1], h, critic[-1][0]).sub_(y)  # (2, B, 1): Q - y, float32
     sq = torch.vdot(d.view(-1), d.view(-1))
     g = d.mul_(2.0 / n)  # dL/dQ
-    last = len(critic) - 1
-    gw = [torch.stack((torch.mm(h[0].t(), g[0]), torch.mm(h[1].t(), g[1])))]
-    gb = [g.sum(dim=1, keepdim=True)]
-    # The output layer's input gradient, (2, B, 1) * (2, 1, H), in h's dtype (bf16 under autocast).
-    g = _relu_inplace(g.to(h.dtype) * critic_wt[last].to(h.dtype), h)
-    for i in range(last - 1, -1, -1):
+    gw, gb = [], []
+    for i in range(last, -1, -1):
         gw.append(torch.bmm(hs[i].transpose(1, 2), g))
         gb.append(g.sum(dim=1, keepdim=True))
         if i:
@@ -355,7 +354,6 @@ class TD3Learner:
         self.total_it = 0
         self.last_losses: dict[str, float] = {}
         self._dq: dict[int, torch.Tensor] = {}
-        self._fns = (_target, _critic_grads, _actor_grads)
         if cfg.precision not in ("float32", "bf16"):
             raise ValueError(f"td3.precision = {cfg.precision!r}: use 'float32' or 'bf16'")
         self._bf16 = cfg.precision == "bf16"
@@ -436,20 +434,19 @@ class TD3Learner:
             dq = self._dq.get(n)
             if dq is None:
                 dq = self._dq[n] = torch.full((n, 1), -1.0 / n, device=self.device)
-            target, critic_grads, actor_grads = self._fns
             for xj, obs, rew, ndj, next_obs in zip(
                 x.unbind(0), tb["obs"].unbind(0), tb["rew"].unbind(0), nd.unbind(0), tb["next_obs"].unbind(0)
             ):
                 self.total_it += 1
                 eps = torch.randn((n, self.act_dim), generator=self.gen, device=self.device)
-                y = target(self._at, self._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
+                y = _target(self._at, self._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
                             self._scale, self._bias, self._low, self._high)
-                grads, sq = critic_grads(self._c, self._c_wt, xj, y)
+                grads, sq = _critic_grads(self._c, self._c_wt, xj, y)
                 self._critic_adam.step(f32(grads))
                 critic_sq.append(sq)
                 if self.total_it % cfg.policy_delay == 0:
-                    grads, qsum = actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
-                                               self._scale, self._bias)
+                    grads, qsum = _actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
+                                                self._scale, self._bias)
                     self._actor_adam.step(f32(grads))
                     torch._foreach_lerp_(self._tgt, self._src, cfg.tau)
                     actor_qs.append(qsum)

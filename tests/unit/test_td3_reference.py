@@ -8,6 +8,9 @@ in float64, for two consecutive updates so that both paths run: update 1 is a cr
 step only, update 2 (``policy_delay`` = 2) a critic step, an actor step with the critic
 after that critic step, and the polyak step of both targets.
 
+(One ``updates`` call with k batches equals k calls of one, bit for bit:
+``test_td3.py::test_updates_over_k_batches_consume_them_in_order``.)
+
 Each reference update starts from the learner's own state just before the update
 (weights, targets, Adam moments and step counts, and the state of its noise generator,
 so the target smoothing noise is the same draw) and the learner is compared after it:
@@ -20,11 +23,13 @@ length K accumulates a relative error of about sqrt(K) u (K u at worst: 256 * 6e
 within ~1e-5 relative of the exact one; rtol = 1e-4 leaves a margin of ten. Entries that
 cancel to near zero (a gradient summed over the batch) carry an absolute error of u
 times the size of the terms summed, hence an absolute tolerance tied to each tensor's
-scale (1e-5 of its largest entry). Weights move by at most lr = 3e-4 per Adam step, so
-after an update they agree to float32 rounding of the weights themselves (atol 1e-6):
-except where Adam divides by |g| + 1e-8 with |g| itself at float32 rounding level
-(first step, m / sqrt(v) = g / |g|): those entries are checked against the formula
-applied to the learner's own moments instead (and they are counted, to stay rare).
+scale (1e-5 of its largest entry). Weights move by at most ~lr = 3e-4 per Adam step, so
+after an update they agree to float32 rounding of the weights themselves (atol 1e-6).
+One exception is allowed: where Adam divides by sqrt(v) + 1e-8 with |g| itself at
+float32 rounding level (first step: m / sqrt(v) = g / |g|), the rounding of g may flip
+the step; such entries must still equal Adam's formula applied to the learner's own
+moments (as every entry must), and they are counted, to stay rare. (At the seeds used
+none occurs, and at the small sizes the comparison also passes with rtol = 1e-6.)
 """
 
 from __future__ import annotations
@@ -103,7 +108,7 @@ class RefState:
         self.q = [twin(lrn.critic, 0), twin(lrn.critic, 1)]
         self.q_t = [twin(lrn.critic_target, 0), twin(lrn.critic_target, 1)]
         self.actor_adam = adam_state(lrn.actor_opt, lrn.actor.parameters(), actor_to_ref)
-        self.critic_adam = adam_state(lrn.critic_opt, lrn.critic.parameters(), lambda ts: critic_to_ref(ts))
+        self.critic_adam = adam_state(lrn.critic_opt, lrn.critic.parameters(), critic_to_ref)
         self.total_it = lrn.total_it
         self.gen_state = lrn.gen.get_state()
 
@@ -266,15 +271,11 @@ def learner_critic(lrn, attr="critic"):
     return critic_to_ref(list(c.parameters()))
 
 
-def learner_adam(opt, params, to_ref):
-    return adam_state(opt, params, to_ref)
-
-
 def compare(lrn: TD3Learner, before: RefState, ref: dict, cfg: TD3Config, weight_atol=1e-6, loss_rtol=1e-5):
     """Everything the learner holds after the update against the reference."""
     assert lrn.last_losses["critic_loss"] == pytest.approx(ref["critic_loss"], rel=loss_rtol)
     # Critic: gradients from Adam's first moment, moments, weights.
-    m, v, step = learner_adam(lrn.critic_opt, lrn.critic.parameters(), critic_to_ref)
+    m, v, step = adam_state(lrn.critic_opt, lrn.critic.parameters(), critic_to_ref)
     assert step == before.critic_adam[2] + 1
     m_old = before.critic_adam[0]
     differ = 0
@@ -287,20 +288,24 @@ def compare(lrn: TD3Learner, before: RefState, ref: dict, cfg: TD3Config, weight
                 close(a, c, f"Q{q + 1} Adam {name}")
                 close(b, d, f"Q{q + 1} Adam {name}")
         differ += check_weights(learner_critic(lrn)[q], ref["q"][q], before.q[q], m[q], v[q], step,
-                                   cfg.critic_lr, f"Q{q + 1}", weight_atol)
+                                cfg.critic_lr, f"Q{q + 1}", weight_atol)
     # Actor and the targets.
     got_actor = actor_to_ref(lrn.actor.parameters())
     got_actor_t = actor_to_ref(lrn.actor_target.parameters())
     got_q_t = learner_critic(lrn, "critic_target")
     if ref["actor_step"]:
         assert lrn.last_losses["actor_loss"] == pytest.approx(ref["actor_loss"], rel=loss_rtol, abs=1e-7)
-        am, av, astep = learner_adam(lrn.actor_opt, lrn.actor.parameters(), actor_to_ref)
+        am, av, astep = adam_state(lrn.actor_opt, lrn.actor.parameters(), actor_to_ref)
         assert astep == before.actor_adam[2] + 1
         for (gw, gb), (mw, mb), (ow, ob) in zip(ref["actor_grads"], am, before.actor_adam[0]):
             close((mw - 0.9 * ow) / 0.1, gw, "actor weight gradient")
             close((mb - 0.9 * ob) / 0.1, gb, "actor bias gradient")
+        for name, got, want in (("m", am, ref["actor_m"]), ("v", av, ref["actor_v"])):
+            for (a, b), (c, d) in zip(got, want):
+                close(a, c, f"actor Adam {name}")
+                close(b, d, f"actor Adam {name}")
         differ += check_weights(got_actor, ref["actor"], before.actor, am, av, astep, cfg.actor_lr, "actor",
-                                   weight_atol)
+                                weight_atol)
     else:
         assert "actor_loss" not in lrn.last_losses
         for (a, b), (c, d) in zip(got_actor, before.actor):  # untouched, bit for bit
@@ -395,8 +400,8 @@ def _cat(ts):
                                          pytest.param(HOPPER, TD3Config(), 6, id="hopper")])
 def test_bf16_autocast_stays_close_and_keeps_float32_state(sp, cfg, seed):
     """precision='bf16': the matrix products round to bfloat16 (8 significant bits: ~0.4%
-    per product, more where a sum cancels), the master weights, gradients and Adam state
-    stay float32. Against the same float64 reference, at bf16 tolerance (observed values
+    per product, more where a sum cancels), except the critics' float32 output layer; the
+    master weights, gradients and Adam state stay float32. Against the same float64 reference, at bf16 tolerance (observed values
     in brackets, seeds 5-8, both sizes): losses within 1% [0.15%]; all critic (actor)
     gradients together within 10% relative norm [7%]; the Adam step of all weights
     together within 35% [25%: Adam's first steps are ~lr * sign(g), and the sign of the
@@ -434,6 +439,25 @@ def test_bf16_autocast_stays_close_and_keeps_float32_state(sp, cfg, seed):
     assert lrn.total_it == 52
     for t in _all_state_tensors(lrn):
         assert t.dtype == torch.float32 and torch.isfinite(t).all()
+
+
+def test_bf16_keeps_q_and_the_td_error_in_float32():
+    """Large returns: Q near 1000 (a bfloat16 Q would be a multiple of 4 there) while the
+    TD error is O(1). The critics' output layer runs in float32, so the loss (the mean
+    squared TD error) still matches the float64 reference to 1%."""
+    cfg = replace(CFG, precision="bf16")
+    lrn = SMALL.learner(cfg, 9)
+    with torch.no_grad():
+        for c in (lrn.critic, lrn.critic_target):
+            c.biases[-1].add_(1000.0)
+    batch = make_batch(SMALL, 900)
+    # r = 1000 - gamma (1 - term) 1000 + N(0, 1): y - Q = O(1).
+    batch["rew"] = (1000.0 - cfg.discount * 1000.0 * (1 - batch["term"]) + batch["rew"]).astype(np.float32)
+    before = RefState(lrn)
+    ref = reference_update(before, batch, cfg, SMALL)
+    assert 0.1 < ref["critic_loss"] < 100
+    lrn.updates(batch)
+    assert lrn.last_losses["critic_loss"] == pytest.approx(ref["critic_loss"], rel=1e-2)
 
 
 def test_precision_is_validated():
