@@ -26,6 +26,7 @@ from .config import RunConfig
 from .coordinator import Coordinator, Event
 from .envs import check_env
 from .individual import Individual
+from .procinfo import peak_rss_mib
 
 
 # --------------------------------------------------------------------------- buffer
@@ -36,6 +37,9 @@ class _BufferServer(ReplayBuffer):
 
     def ping(self) -> int:
         return len(self)
+
+    def peak_rss_mib(self) -> float:
+        return peak_rss_mib()
 
 
 BufferActor = ray.remote(_BufferServer)
@@ -123,6 +127,8 @@ class RayPopulation:
         self._restored: list[dict] = []
         self.max_restores = max_restores
         self.num_restores = 0
+        self.sole_trainer: int | None = None  # set by give_cpus_to (b in stage 2)
+        self.actor_cpus = [self.cpus] * self.n
         self.actors = [self._create(i) for i in range(self.n)]
         ray.get([a.ping.remote() for a in self.actors])
 
@@ -202,6 +208,9 @@ class RayPopulation:
         if i in self.restore_points:
             from_t, blob = self.restore_points[i]
             ray.get(self.actors[i].set_state.remote(blob))
+        self.actor_cpus[i] = cpus
+        if i == self.sole_trainer:  # a restored b keeps the CPUs of its (new) node
+            ray.get(self.actors[i].set_threads.remote(self.stage2_threads(i)))
         ray.get(self.actors[i].ping.remote())
         now = time.time()
         self._restored.append(
@@ -252,6 +261,23 @@ class RayPopulation:
         out, self._restored = self._restored, []
         return out
 
+    def nodes(self) -> list[str]:
+        """The node id of every individual."""
+        return self.gather([self.submit(i, "__ray_call__", _node_id) for i in range(self.n)])
+
+    def stage2_threads(self, i: int) -> int:
+        """``resources.stage2_threads``, or auto: the CPUs the population's individuals
+        hold on individual i's node, rounded, within [td3.torch_threads, 4]."""
+        if self.cfg.resources.stage2_threads is not None:
+            return int(self.cfg.resources.stage2_threads)
+        nodes = self.nodes()
+        held = sum(c for c, node in zip(self.actor_cpus, nodes) if node == nodes[i])
+        return int(min(max(self.cfg.td3.torch_threads, 4), max(self.cfg.td3.torch_threads, round(held))))
+
+    def give_cpus_to(self, i: int) -> int:
+        self.sole_trainer = i
+        return int(self.gather([self.submit(i, "set_threads", self.stage2_threads(i))])[0])
+
     def kill(self) -> None:
         for a in self.actors:
             try:
@@ -261,6 +287,10 @@ class RayPopulation:
 
 
 # --------------------------------------------------------------------------- coordinator
+
+
+def _node_id(_self: Any) -> str:
+    return ray.get_runtime_context().get_node_id()
 
 
 def perf_breakdown(coord_timing: dict, infos: list[dict]) -> dict:
@@ -344,14 +374,17 @@ class CoordinatorActor:
     def perf(self) -> dict:
         """Where the wall time went (see README, "Performance")."""
         infos = ray.get([a.info.remote() for a in self.pop.actors])
-        return perf_breakdown(self.coord.timing, infos) | {"individuals": infos, "restores": self.pop.num_restores}
+        rss = {"coordinator": peak_rss_mib(), "buffer": ray.get(self.buffer.peak_rss_mib.remote()),
+               "individuals": [i["peak_rss_mib"] for i in infos]}
+        return perf_breakdown(self.coord.timing, infos) | {
+            "stage2_threads": self.coord.b_threads, "peak_rss_mib": rss,
+            "individuals": infos, "restores": self.pop.num_restores}
 
     def individual_pids(self) -> list[int]:
         return ray.get([a.__ray_call__.remote(lambda self: __import__("os").getpid()) for a in self.pop.actors])
 
     def individual_nodes(self) -> list[str]:
-        return ray.get([a.__ray_call__.remote(lambda self: ray.get_runtime_context().get_node_id())
-                        for a in self.pop.actors])
+        return self.pop.nodes()
 
     def shutdown(self) -> None:
         self.pop.kill()

@@ -109,6 +109,11 @@ class ResourceConfig:
     """CPUs reserved for the shared replay-buffer actor."""
     placement: str = "SPREAD"
     """Placement strategy of individuals over nodes: 'SPREAD' or 'PACK'."""
+    stage2_threads: int | None = None
+    """Torch threads of b in stage 2, where b is the only individual that trains (the
+    others only run episodes). None = auto: under Ray, the CPUs the population's
+    individuals hold on b's node, rounded, within [td3.torch_threads, 4]; in-process,
+    td3.torch_threads. (At 256-wide layers 2 threads make an update ~1.5x faster.)"""
 
 
 @dataclass(frozen=True)
@@ -279,6 +284,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         _fail("resources.cpus_buffer", r.cpus_buffer, "use a non-negative CPU count")
     if r.placement not in ("SPREAD", "PACK"):
         _fail("resources.placement", r.placement, "choose 'SPREAD' or 'PACK'")
+    if r.stage2_threads is not None and not (isinstance(r.stage2_threads, int) and 1 <= r.stage2_threads <= 256):
+        _fail("resources.stage2_threads", r.stage2_threads, "use a thread count >= 1, or null for auto")
     _validate_rllib(cfg.rllib)
     return cfg
 

@@ -49,6 +49,12 @@ class Population(Protocol):
 
     def restored(self) -> list[dict]: ...
 
+    def give_cpus_to(self, index: int) -> int:
+        """``index`` is now the only individual that trains (b in stage 2): let it use the
+        CPUs the population holds beside it (``resources.stage2_threads``). Returns its
+        torch thread count."""
+        ...
+
 
 class _Done:
     __slots__ = ("value",)
@@ -61,6 +67,7 @@ class LocalPopulation:
     """Individuals and the buffer as objects in this process (tests, debugging)."""
 
     def __init__(self, cfg: RunConfig):
+        self.cfg = cfg
         spec = check_env(cfg.env)
         self.buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
         self.individuals = [Individual(i, cfg, self.buffer) for i in range(cfg.terl.pop_size)]
@@ -79,6 +86,11 @@ class LocalPopulation:
 
     def restored(self) -> list[dict]:
         return []
+
+    def give_cpus_to(self, index: int) -> int:
+        # One process: torch's thread count is the process's; only b trains from now on.
+        return self.individuals[index].set_threads(
+            self.cfg.resources.stage2_threads or self.cfg.td3.torch_threads)
 
 
 def _finite(x: float) -> float | None:
@@ -116,6 +128,7 @@ class Coordinator:
         self.next_checkpoint_t = cfg.checkpoint_every if cfg.checkpoint_every else None
         self.elapsed_before = 0.0
         self._t0 = time.perf_counter()
+        self.b_threads: int | None = None  # torch threads of b in stage 2 (give_cpus_to)
         self.max_episode_steps = check_env(cfg.env).max_episode_steps
         # active_s: inside run_iteration / finish / checkpoint; wait_s: blocked in gather.
         self.timing = {"active_s": 0.0, "wait_s": 0.0}
@@ -211,6 +224,7 @@ class Coordinator:
             # Spec: in stage 2 b never changes; the others stop training and free their critics.
             self.emit({"kind": "stage", "t": self.ctrl.t, "stage": 2}, ev)
             self._gather([self.pop.submit(i, "release_critic") for i in range(self.pop.n) if i != self.ctrl.b])
+            self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
         self.emit(rec, ev)
         if self._parallel_ok():
             self._iteration_parallel(ev)
@@ -407,6 +421,8 @@ class Coordinator:
             self.pop.set_restore_point(i, blob, self.ctrl.t)
         handles.append(self.pop.submit("buffer", "load", str(ckpt / "buffer.npz")))
         self._gather(handles)
+        if self.ctrl.stage == 2:
+            self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
         self._pending.append({"kind": "resumed", "t": self.ctrl.t, "checkpoint": ckpt.name})
 
     def progress(self) -> dict:

@@ -18,6 +18,7 @@ import torch
 
 from .config import RunConfig
 from .envs import check_env, env_rng_state, make_env, set_env_rng_state
+from .procinfo import peak_rss_mib
 from .td3 import TD3Learner
 
 
@@ -205,6 +206,12 @@ class Individual:
     def release_critic(self) -> None:
         self.learner.release_critic()
 
+    def set_threads(self, n: int) -> int:
+        """Torch intra-op threads of this process from now on (b in stage 2); returns the
+        count torch took."""
+        torch.set_num_threads(int(n))
+        return torch.get_num_threads()
+
     def info(self) -> dict:
         return {
             "index": self.index,
@@ -214,6 +221,8 @@ class Individual:
             "has_critic": self.learner.critic is not None,
             "losses": dict(self.learner.last_losses),
             "timing": dict(self.timing),
+            "torch_threads": torch.get_num_threads(),
+            "peak_rss_mib": peak_rss_mib(),
         }
 
     # ----------------------------------------------------------------- checkpoints

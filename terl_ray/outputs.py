@@ -195,3 +195,19 @@ def write_summary(run_dir: str | Path, summary: dict) -> Path:
     path = Path(run_dir) / "summary.json"
     path.write_text(json.dumps(summary, indent=2))
     return path
+
+
+def finish_run(run_dir: str | Path, cfg: RunConfig, events: list[dict], wall_s: float,
+               **extra: Any) -> dict:
+    """The tail of every finished run: summary.json (``summarise`` plus ``extra`` keys),
+    tests.parquet beside tests.csv, and the one-line summary on stdout."""
+    summary = summarise(cfg, events, wall_s) | extra
+    try:
+        import pandas as pd
+
+        pd.read_csv(Path(run_dir) / "tests.csv").to_parquet(Path(run_dir) / "tests.parquet", index=False)
+    except Exception:  # noqa: BLE001 - parquet is a convenience copy of tests.csv
+        pass
+    write_summary(run_dir, summary)
+    print(summary_line(summary, run_dir), flush=True)
+    return summary

@@ -187,8 +187,9 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     import ray
 
     from .actors import start_coordinator
-    from .outputs import (EventLog, plot_learning_curve, read_events, summarise, summary_line,
-                          truncate_events, write_config, write_summary, write_tests_csv)
+    from .procinfo import peak_rss_mib
+    from .outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
+                          write_config, write_tests_csv)
 
     cfg, run_dir = prep.cfg, prep.run_dir
     events_path = run_dir / "events.jsonl"
@@ -259,22 +260,13 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     write_tests_csv(run_dir, events)
     plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} on {cfg.env} (seed {cfg.seed})")
     perf = ray.get(coord.perf.remote())
+    perf["peak_rss_mib"]["driver"] = peak_rss_mib()
     ray.get(coord.shutdown.remote())
     ray.kill(coord)
     if stopped:
         return None
     wall = events[-1].get("wall_time", time.perf_counter() - t_start) if events else 0.0
-    summary = summarise(cfg, events, wall)
-    summary["perf"] = {k: v for k, v in perf.items() if k != "individuals"}
-    try:
-        import pandas as pd
-
-        pd.read_csv(run_dir / "tests.csv").to_parquet(run_dir / "tests.parquet", index=False)
-    except Exception:  # noqa: BLE001 - parquet is a convenience copy of tests.csv
-        pass
-    write_summary(run_dir, summary)
-    print(summary_line(summary, run_dir), flush=True)
-    return summary
+    return finish_run(run_dir, cfg, events, wall, perf={k: v for k, v in perf.items() if k != "individuals"})
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -468,7 +468,9 @@ class TD3Learner:
         flat = np.asarray(flat, np.float32)
         if flat.shape != (n,):
             raise ValueError(f"actor vector has shape {flat.shape}, expected ({n},)")
-        vec = torch.as_tensor(flat, device=self.device)
+        if not flat.flags.writeable:  # Ray hands arguments over as read-only views
+            flat = flat.copy()
+        vec = torch.from_numpy(flat).to(self.device)
         with torch.no_grad():  # in place: the parameters keep their storage (and their aliases)
             i = 0
             for p in self.actor.parameters():

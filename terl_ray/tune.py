@@ -74,6 +74,52 @@ def _tune_checkpoint(run_dir: Path, step_dir: Path):
     return tune.Checkpoint.from_directory(str(tmp))
 
 
+def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
+    """Inside a trial: unpack the Tune checkpoint being restored, if any, into the trial
+    folder (its latest step folder, and the run files up to it where the folder lacks
+    them). Returns (checkpoint folder to resume from, events to keep), or (None, 0) for a
+    fresh trial. ``state_file`` is the checkpoint's JSON that records ``num_events``."""
+    from ray import tune
+
+    ckpt = tune.get_checkpoint()
+    if ckpt is None:
+        return None, 0
+    with ckpt.as_directory() as d:
+        src = Path(d)
+        step = sorted((src / "checkpoints").iterdir())[-1]
+        dst = run_dir / "checkpoints" / step.name
+        if not dst.exists():
+            shutil.copytree(step, dst)
+        for name in ("events.jsonl", "config.yaml", "tests.csv"):
+            if not (run_dir / name).exists() and (src / name).exists():
+                shutil.copy2(src / name, run_dir / name)
+    return dst, int(json.loads((dst / state_file).read_text())["num_events"])
+
+
+def trial_reporter():
+    """An ``on_events`` callback for a trial: ``tune.report`` at every test (TERL's metric
+    names), with a Tune checkpoint attached to the last report of a batch of events that
+    wrote a run checkpoint (reported alone when no test came with it)."""
+    from ray import tune
+
+    seen: list[dict] = []
+
+    def report(new: list[dict], rd: Path) -> None:
+        seen.extend(new)
+        tests = [e for e in new if e["kind"] == "test"]
+        ckpts = [e for e in new if e["kind"] == "checkpoint"]
+        for j, e in enumerate(tests):
+            last = j == len(tests) - 1
+            checkpoint = _tune_checkpoint(rd, rd / ckpts[-1]["path"]) if (last and ckpts) else None
+            tune.report(_metrics(e, seen), checkpoint=checkpoint)
+        if ckpts and not tests:
+            last_test = next((e for e in reversed(seen) if e["kind"] == "test"), None)
+            m = _metrics(last_test, seen) if last_test else {"t": int(ckpts[-1]["t"])}
+            tune.report(m, checkpoint=_tune_checkpoint(rd, rd / ckpts[-1]["path"]))
+
+    return report
+
+
 def terl_trainable(config: dict) -> None:
     """The Tune function trainable: one TERL (or TD3) run per trial."""
     import ray
@@ -85,41 +131,11 @@ def terl_trainable(config: dict) -> None:
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
-    resume_from, kept = None, 0
-    ckpt = tune.get_checkpoint()
-    if ckpt is not None:
-        with ckpt.as_directory() as d:
-            src = Path(d)
-            step = sorted((src / "checkpoints").iterdir())[-1]
-            dst = run_dir / "checkpoints" / step.name
-            if not dst.exists():
-                shutil.copytree(step, dst)
-            for name in ("events.jsonl", "config.yaml", "tests.csv"):
-                if not (run_dir / name).exists() and (src / name).exists():
-                    shutil.copy2(src / name, run_dir / name)
-        kept = json.loads((dst / "coordinator.json").read_text())["num_events"]
-        resume_from = dst
+    resume_from, kept = restore_trial(run_dir, "coordinator.json")
     pg = ray.util.get_current_placement_group()
     scheduling = PlacementGroupSchedulingStrategy(pg, placement_group_capture_child_tasks=True) if pg else None
-    seen: list[dict] = []
-
-    def report(new: list[dict], rd: Path) -> None:
-        seen.extend(new)
-        tests = [e for e in new if e["kind"] == "test"]
-        ckpts = [e for e in new if e["kind"] == "checkpoint"]
-        if not tests and not ckpts:
-            return
-        for j, e in enumerate(tests):
-            last = j == len(tests) - 1
-            checkpoint = _tune_checkpoint(rd, rd / ckpts[-1]["path"]) if (last and ckpts) else None
-            tune.report(_metrics(e, seen), checkpoint=checkpoint)
-        if ckpts and not tests:
-            last_test = next((e for e in reversed(seen) if e["kind"] == "test"), None)
-            m = _metrics(last_test, seen) if last_test else {"t": int(ckpts[-1]["t"])}
-            tune.report(m, checkpoint=_tune_checkpoint(rd, rd / ckpts[-1]["path"]))
-
     summary = execute(Prepared(cfg, run_dir, resume_from, kept), progress=False,
-                      on_events=report, scheduling=scheduling)
+                      on_events=trial_reporter(), scheduling=scheduling)
     if summary is None:
         raise RuntimeError("the run was stopped before it finished")
 

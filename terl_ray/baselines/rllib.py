@@ -534,8 +534,8 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     many steps are done; then nothing is summarised and None is returned, and
     ``resume_from`` = the last checkpoint continues the run. Returns the summary.
     """
-    from ..outputs import (EventLog, plot_learning_curve, read_events, summarise, summary_line,
-                           truncate_events, write_config, write_summary, write_tests_csv)
+    from ..outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
+                           write_config, write_tests_csv)
 
     cfg = single_agent(cfg)
     run_dir = Path(run_dir)
@@ -596,18 +596,7 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
         return None
     plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} (RLlib) on {cfg.env} (seed {cfg.seed})")
     wall = events[-1].get("wall_time", 0.0) if events else 0.0
-    summary = summarise(cfg, events, wall)
-    summary["perf"] = perf["timing"]
-    summary["rllib"] = resolved_settings(cfg)
-    try:
-        import pandas as pd
-
-        pd.read_csv(run_dir / "tests.csv").to_parquet(run_dir / "tests.parquet", index=False)
-    except Exception:  # noqa: BLE001 - parquet is a convenience copy of tests.csv
-        pass
-    write_summary(run_dir, summary)
-    print(summary_line(summary, run_dir), flush=True)
-    return summary
+    return finish_run(run_dir, cfg, events, wall, perf=perf["timing"], rllib=resolved_settings(cfg))
 
 
 # --------------------------------------------------------------------------- Tune
@@ -623,41 +612,13 @@ def rllib_trainable(config: dict) -> None:
     """
     from ray import tune
 
-    from ..tune import _metrics, _tune_checkpoint
+    from ..tune import restore_trial, trial_reporter
 
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
-    resume_from, kept = None, None
-    ckpt = tune.get_checkpoint()
-    if ckpt is not None:
-        with ckpt.as_directory() as d:
-            src = Path(d)
-            step = sorted((src / "checkpoints").iterdir())[-1]
-            dst = run_dir / "checkpoints" / step.name
-            if not dst.exists():
-                shutil.copytree(step, dst)
-            for name in ("events.jsonl", "config.yaml", "tests.csv"):
-                if not (run_dir / name).exists() and (src / name).exists():
-                    shutil.copy2(src / name, run_dir / name)
-        kept = int(json.loads((dst / STATE_FILE).read_text())["num_events"])
-        resume_from = dst
-    seen: list[dict] = []
-
-    def report(new: list[dict], rd: Path) -> None:
-        seen.extend(new)
-        tests = [e for e in new if e["kind"] == "test"]
-        ckpts = [e for e in new if e["kind"] == "checkpoint"]
-        for j, e in enumerate(tests):
-            last = j == len(tests) - 1
-            checkpoint = _tune_checkpoint(rd, rd / ckpts[-1]["path"]) if (last and ckpts) else None
-            tune.report(_metrics(e, seen), checkpoint=checkpoint)
-        if ckpts and not tests:
-            last_test = next((e for e in reversed(seen) if e["kind"] == "test"), None)
-            m = _metrics(last_test, seen) if last_test else {"t": int(ckpts[-1]["t"])}
-            tune.report(m, checkpoint=_tune_checkpoint(rd, rd / ckpts[-1]["path"]))
-
-    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=report) is None:
+    resume_from, kept = restore_trial(run_dir, STATE_FILE)
+    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter()) is None:
         raise RuntimeError("the run was stopped before it finished")
 
 

@@ -70,7 +70,15 @@ def test_cli_end_to_end(ray_session, tmp_path, tiny_cfg):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["total_steps"] == cfg.total_steps
     assert summary["final_return"] == pytest.approx(tests[-1]["return_mean"])
-    assert 0 <= summary["perf"]["ray_share"] < 1
+    perf = summary["perf"]
+    assert 0 <= perf["ray_share"] < 1
+    # Stage 2 (from t = 600): b alone trains, with the CPUs of the population's node (auto):
+    # 3 individuals each holding min(1, 2 CPUs / 3) on the one node -> round(2.0) = 2.
+    assert perf["stage2_threads"] == round(3 * min(1.0, 2 / 3)) == 2
+    rss = perf["peak_rss_mib"]
+    assert set(rss) == {"driver", "coordinator", "buffer", "individuals"} and len(rss["individuals"]) == 3
+    # Every process imported numpy at least (> 20 MiB) and none came near this machine's memory.
+    assert all(20 < x < 16 * 1024 for x in [rss["driver"], rss["coordinator"], rss["buffer"], *rss["individuals"]])
     check_log(events, cfg, exact=False)
     # The PNG is a real image.
     assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -128,6 +136,41 @@ def test_killed_individual_is_restored(ray_session, tmp_path, tiny_cfg):
     assert len(restores) == 1 and restores[0]["individual"] == 1
     assert restores[0]["restored_from_t"] == events[[e["kind"] for e in events].index("checkpoint")]["t"]
     assert max(e["t"] for e in events) == cfg.total_steps
+    check_log(events, cfg, exact=True)
+    ray.get(coord.shutdown.remote())
+
+
+def test_restored_b_keeps_its_stage2_threads(ray_session, tmp_path, tiny_cfg):
+    """b's process is killed in stage 2: its replacement trains with the population's CPUs
+    again, while the others keep td3.torch_threads."""
+    import ray
+
+    from terl_ray.actors import start_coordinator
+
+    cfg = tiny_cfg(schedule="sequential", total_steps=3000)
+    out = tmp_path / "kill_b"
+    out.mkdir()
+    coord = start_coordinator(cfg, out)
+    events = []
+
+    def kinds():
+        return [e["kind"] for e in events]
+
+    # Until a checkpoint written in stage 2 (b is restored from it with its critic).
+    while not ("stage" in kinds() and "checkpoint" in kinds()[kinds().index("stage"):]):
+        events.extend(ray.get(coord.run_iteration.remote()))
+    state = ray.get(coord.progress.remote())
+    assert state["stage"] == 2 and not state["done"]
+    b = state["b"]
+    before = ray.get(coord.perf.remote())
+    assert [i["torch_threads"] for i in before["individuals"]] == [2 if j == b else 1 for j in range(3)]
+    os.kill(ray.get(coord.individual_pids.remote())[b], signal.SIGKILL)
+    while not ray.get(coord.progress.remote())["done"]:
+        events.extend(ray.get(coord.run_iteration.remote()))
+    restores = [e for e in events if e["kind"] == "restore"]
+    assert [r["individual"] for r in restores] == [b]
+    after = ray.get(coord.perf.remote())
+    assert [i["torch_threads"] for i in after["individuals"]] == [2 if j == b else 1 for j in range(3)]
     check_log(events, cfg, exact=True)
     ray.get(coord.shutdown.remote())
 

@@ -68,6 +68,7 @@ def test_configs_are_frozen():
         ({"terl.sigma": -0.1}, "terl.sigma"),
         ({"terl.test_every": 0}, "terl.test_every"),
         ({"resources.placement": "RANDOM"}, "resources.placement"),
+        ({"resources.stage2_threads": 0}, "resources.stage2_threads"),
         ({"resources.gpus_per_individual": 0.5}, "td3.device"),
         ({"keep_checkpoints": 0}, "keep_checkpoints"),
     ],

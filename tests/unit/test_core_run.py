@@ -151,6 +151,30 @@ def test_ratio_zero_exploitation_only():
     assert coord.pop.individuals[1].learner.critic is None and coord.pop.individuals[0].learner.critic is not None
 
 
+def test_stage2_threads_apply_from_stage_2_only():
+    """resources.stage2_threads: b trains with that many torch threads from the stage event
+    on (in-process the count is the process's); the log equals one at td3.torch_threads."""
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        seen = []
+        cfg = cfg_of(total_steps=1600, **{"resources.stage2_threads": 2})
+        coord = new_coordinator(cfg)
+        ev = []
+        while not coord.done:
+            ev += coord.run_iteration()
+            seen.append((coord.ctrl.stage, torch.get_num_threads()))
+        assert (1, 1) in seen and (2, 2) in seen and (1, 2) not in seen and (2, 1) not in seen
+        assert coord.b_threads == 2
+        torch.set_num_threads(1)
+        _, plain = run_local(cfg_of(total_steps=1600))
+        assert strip(ev) == strip(plain[: len(ev)])
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_ratio_one_exploration_only():
     cfg = cfg_of(total_steps=1600, **{"terl.ratio": 1.0})
     coord, ev = run_local(cfg)
