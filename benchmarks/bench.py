@@ -16,10 +16,13 @@ Rows:
   median of 15 rounds, in wall time and in this process's CPU time (which leaves out
   waits for a core on a shared machine);
 - end to end, environment steps per second over the same budget on Hopper-v5, learning
-  from 1,000 steps: our TD3, TERL n = 5 in both schedules (on a local Ray with 2 CPUs)
-  and Stable-Baselines3 TD3; TERL's share of wall time in Ray calls and waits;
-- peak memory (RSS): one individual actor, the buffer actor holding 1e6 Hopper
-  transitions, and the driver.
+  from 1,000 steps: our TD3 and TERL n = 5 in both schedules, each a ``python -m
+  terl_ray.run`` process on a local Ray with 2 CPUs (steps/s over the run itself, from
+  its summary.json; the process wall with Ray's start is printed beside it), and
+  Stable-Baselines3 TD3 at 1 and 2 torch threads; TERL's share of wall time in Ray calls
+  and waits (``summary.json["perf"]["ray_share"]``);
+- peak memory (RSS, VmHWM): the buffer actor holding 1e6 Hopper transitions, and every
+  process of the TERL parallel run above (individuals, buffer, coordinator, driver).
 
 Stable-Baselines3 is a benchmark-only extra (``pip install -e .[bench]``).
 """
@@ -29,7 +32,6 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import resource
 import statistics
 import sys
 import tempfile
@@ -175,69 +177,86 @@ def sb3_model(threads: int):
 # --------------------------------------------------------------------------- end to end
 
 
-def e2e(steps: int) -> None:
-    print(f"end to end on Hopper-v5, {steps:,} steps, learning from 1,000", flush=True)
-    import ray
+def _cli_run(out: Path, *args: str) -> tuple[dict, float]:
+    """``python -m terl_ray.run ...`` as a user runs it; returns (summary.json, process wall s)."""
+    import json
+    import subprocess
 
-    from terl_ray.coordinator import run_local
-    from terl_ray.run import Prepared, execute, init_ray
-
-    common = {"env": "Hopper-v5", "total_steps": steps, "checkpoint_every": 0,
-              "td3": {"learning_starts": 1000}, "terl": {"test_every": steps}}
-    # Our TD3: one individual, in-process (the same learner and buffer as TERL).
-    cfg = run_config(common, algo="td3", **{"terl.pop_size": 1, "terl.ratio": 1.0})
-    torch.set_num_threads(1)
     t = time.perf_counter()
-    run_local(cfg)
-    ours = steps / (time.perf_counter() - t)
-    row("our TD3 (in-process), env steps/s", f"{ours:.1f}")
-    init_ray(None, 2)
-    shares = {}
+    subprocess.run([sys.executable, "-m", "terl_ray.run", *args, "--out", str(out), "--no-progress"],
+                   check=True, stdout=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[1])
+    return json.loads((out / "summary.json").read_text()), time.perf_counter() - t
+
+
+def _sb3_learn(steps: int, threads: int) -> float:
+    """SB3 TD3 end to end (its defaults: train_freq 1 step, 1 gradient step per env step,
+    Gaussian action noise 0.1 as in TD3), env steps/s of ``learn`` alone."""
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    torch.set_num_threads(threads)
+    model = SB3TD3("MlpPolicy", _sb3_env(), policy_kwargs={"net_arch": [256, 256]}, batch_size=B,
+                   learning_starts=1000, device="cpu", seed=0, verbose=0,
+                   action_noise=NormalActionNoise(np.zeros(ACT), 0.1 * np.ones(ACT)))
+    t = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    torch.set_num_threads(1)
+    return steps / (time.perf_counter() - t)
+
+
+#: Filled in by e2e() from the TERL run's summary.json, printed by memory().
+RUN_RSS: dict = {}
+
+
+def e2e(steps: int) -> None:
+    """Env steps/s over the same budget: runs of our CLI (each in its own process, on a
+    local Ray with 2 CPUs; steps/s over the run, without Ray's start) and SB3's TD3."""
+    print(f"end to end on Hopper-v5, {steps:,} steps, learning from 1,000", flush=True)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
+    common = ["--env", "Hopper-v5", "--total-steps", str(steps), "--set", "td3.learning_starts=1000",
+              "--set", f"terl.test_every={steps}", "--set", "checkpoint_every=0", "--num-cpus", "2"]
+    rates = {}
+    s, wall = _cli_run(tmp / "td3", "--algo", "td3", *common)
+    rates["td3"] = s["env_steps_per_s"]
+    row("our TD3 (python -m terl_ray.run --algo td3), env steps/s", f"{rates['td3']:.1f}",
+        f"process wall with Ray start {wall:.0f} s")
     for schedule in ("sequential", "parallel"):
-        cfg = run_config(common, schedule=schedule)
-        out = Path(tempfile.mkdtemp(prefix=f"bench_{schedule}_"))
-        t = time.perf_counter()
-        summary = execute(Prepared(cfg, out, None, 0), progress=False)
-        sps = steps / (time.perf_counter() - t)
-        shares[schedule] = summary["perf"]["ray_share"]
-        row(f"TERL n=5 {schedule} (Ray, 2 CPUs), env steps/s", f"{sps:.1f}",
-            f"{sps / ours:.2f}x our TD3; Ray share {100 * shares[schedule]:.1f}%")
-    ray.shutdown()
+        s, wall = _cli_run(tmp / schedule, *common, "--schedule", schedule)
+        rates[schedule] = s["env_steps_per_s"]
+        perf = s["perf"]
+        row(f"TERL n=5 {schedule}, env steps/s", f"{rates[schedule]:.1f}",
+            f"{rates[schedule] / rates['td3']:.2f}x our TD3; Ray share {100 * perf['ray_share']:.1f}%; "
+            f"b in stage 2 on {perf['stage2_threads']} threads; process wall {wall:.0f} s")
+        if schedule == "parallel":
+            RUN_RSS.update(perf["peak_rss_mib"])
     try:
-        from stable_baselines3 import TD3 as SB3TD3
+        import stable_baselines3  # noqa: F401
     except ImportError:
         row("SB3 TD3 end to end", "skipped", "pip install -e .[bench]")
         return
-    torch.set_num_threads(1)
-    model = SB3TD3("MlpPolicy", _sb3_env(), policy_kwargs={"net_arch": [256, 256]}, batch_size=B,
-                   learning_starts=1000, device="cpu", seed=0, verbose=0,
-                   action_noise=__import__("stable_baselines3.common.noise", fromlist=["x"]).NormalActionNoise(
-                       np.zeros(ACT), 0.1 * np.ones(ACT)))
-    t = time.perf_counter()
-    model.learn(total_timesteps=steps)
-    sb3 = steps / (time.perf_counter() - t)
-    row("SB3 TD3 (train_freq 1 step, 1 thread), env steps/s", f"{sb3:.1f}", f"our TD3 is {ours / sb3:.2f}x")
+    sb3 = {th: _sb3_learn(steps, th) for th in (1, 2)}
+    for th, r in sb3.items():
+        row(f"SB3 TD3 ({th} torch thread{'s' * (th > 1)}), env steps/s", f"{r:.1f}",
+            f"our TD3 is {rates['td3'] / r:.2f}x")
+    best = max(sb3.values())
+    for schedule in ("sequential", "parallel"):
+        row(f"TERL n=5 {schedule} / best SB3 TD3", f"{rates[schedule] / best:.2f}x", "target >= 1.5x")
 
 
 # --------------------------------------------------------------------------- memory
 
 
 def memory() -> None:
-    print("peak memory (RSS)", flush=True)
+    print("peak memory (RSS: VmHWM of each process)", flush=True)
     import ray
 
-    from terl_ray.actors import BufferActor, IndividualActor, BufferClient
+    from terl_ray.actors import BufferActor
     from terl_ray.run import init_ray
 
     init_ray(None, 2)
-    cfg = run_config({"env": "Hopper-v5"})
-
-    def rss(actor) -> float:
-        return ray.get(actor.__ray_call__.remote(
-            lambda self: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
-
     buf = BufferActor.remote(OBS, ACT, 1_000_000)
     rng = np.random.default_rng(0)
+    base = ray.get(buf.peak_rss_mib.remote())
     for _ in range(100):  # 1e6 transitions in episodes of 10,000
         n = 10_000
         ray.get(buf.add_episode.remote({
@@ -246,14 +265,17 @@ def memory() -> None:
             "rew": rng.standard_normal((n, 1), dtype=np.float32),
             "next_obs": rng.standard_normal((n, OBS), dtype=np.float32),
             "term": np.zeros((n, 1), np.float32)}))
-    ind = IndividualActor.remote(0, cfg, BufferClient(buf))
-    ray.get(ind.evaluate.remote())
-    ray.get(ind.train.remote(1000))
-    row("buffer actor, 1e6 Hopper transitions", f"{rss(buf):.0f} MiB",
-        f"arrays alone {4 * (2 * OBS + ACT + 2) * 1e6 / 2**20:.0f} MiB")
-    row("one individual actor (after 1,000 updates)", f"{rss(ind):.0f} MiB")
-    row("driver (this process)", f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+    ray.get(buf.sample_many.remote(1000, B, 0))
+    row("buffer actor, 1e6 Hopper transitions", f"{ray.get(buf.peak_rss_mib.remote()):.0f} MiB",
+        f"empty: {base:.0f} MiB; arrays alone {4 * (2 * OBS + ACT + 2) * 1e6 / 2**20:.0f} MiB")
     ray.shutdown()
+    if RUN_RSS:
+        ind = RUN_RSS["individuals"]
+        row("one individual actor (TERL parallel run above)", f"{max(ind):.0f} MiB",
+            f"all {len(ind)}: {', '.join(f'{x:.0f}' for x in ind)}")
+        row("buffer actor (TERL run above, its transitions)", f"{RUN_RSS['buffer']:.0f} MiB")
+        row("coordinator actor (TERL run above)", f"{RUN_RSS['coordinator']:.0f} MiB")
+        row("driver, python -m terl_ray.run (TERL run above)", f"{RUN_RSS['driver']:.0f} MiB")
 
 
 def main() -> None:
@@ -267,7 +289,7 @@ def main() -> None:
     if a.only in (None, "e2e"):
         e2e(a.steps)
     if a.only in (None, "memory"):
-        memory()
+        memory()  # (its per-process rows of a real run come from e2e)
     gc.collect()
     print("\n| benchmark | value | note |\n|---|---|---|")
     for name, value, note in ROWS:
