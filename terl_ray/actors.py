@@ -128,7 +128,6 @@ class RayPopulation:
         self.max_restores = max_restores
         self.num_restores = 0
         self.sole_trainer: int | None = None  # set by give_cpus_to (b in stage 2)
-        self.actor_cpus = [self.cpus] * self.n
         self.actors = [self._create(i) for i in range(self.n)]
         ray.get([a.ping.remote() for a in self.actors])
 
@@ -208,7 +207,6 @@ class RayPopulation:
         if i in self.restore_points:
             from_t, blob = self.restore_points[i]
             ray.get(self.actors[i].set_state.remote(blob))
-        self.actor_cpus[i] = cpus
         if i == self.sole_trainer:  # a restored b keeps the CPUs of its (new) node
             ray.get(self.actors[i].set_threads.remote(self.stage2_threads(i)))
         ray.get(self.actors[i].ping.remote())
@@ -267,11 +265,12 @@ class RayPopulation:
 
     def stage2_threads(self, i: int) -> int:
         """``resources.stage2_threads``, or auto: the CPUs the population's individuals
-        hold on individual i's node, rounded, within [td3.torch_threads, 4]."""
+        hold on individual i's node (their share each, also for a replacement that had to
+        share a core), rounded, within [td3.torch_threads, 4]."""
         if self.cfg.resources.stage2_threads is not None:
             return int(self.cfg.resources.stage2_threads)
         nodes = self.nodes()
-        held = sum(c for c, node in zip(self.actor_cpus, nodes) if node == nodes[i])
+        held = self.cpus * sum(1 for node in nodes if node == nodes[i])
         return int(min(max(self.cfg.td3.torch_threads, 4), max(self.cfg.td3.torch_threads, round(held))))
 
     def give_cpus_to(self, i: int) -> int:

@@ -214,9 +214,7 @@ class Coordinator:
 
     def _run_iteration(self) -> list[Event]:
         ev: list[Event] = []
-        for rec in self._pending:
-            self.emit(rec, ev)
-        self._pending = []
+        self._emit_pending(ev)
         self._flush_restores(ev)
         rec = self.ctrl.begin_iteration()
         entered = rec.pop("entered_stage2")
@@ -338,9 +336,16 @@ class Coordinator:
         self.last_test_t = self.ctrl.t
         self.emit(rec, ev)
 
+    def _emit_pending(self, ev: list[Event]) -> None:
+        for rec in self._pending:
+            self.emit(rec, ev)
+        self._pending = []
+
     def finish(self) -> list[Event]:
-        """A final test at the last step, unless one was just taken there."""
+        """A final test at the last step, unless one was just taken there (and a pending
+        ``resumed`` record, for a finished run that is resumed to write its summary)."""
         ev: list[Event] = []
+        self._emit_pending(ev)
         if self.last_test_t != self.ctrl.t:
             self._test(ev, final=True)
         return ev

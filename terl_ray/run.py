@@ -220,7 +220,11 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     old = signal.signal(signal.SIGTERM, _sigterm) if main_thread else None
     try:
         done = state["done"]
-        while not done:
+        # A resumed run always logs its `resumed` record, even one that had finished all its
+        # steps (killed before writing its summary): that call only writes the record.
+        pending = prep.resume_from is not None
+        while not done or pending:
+            pending = False
             new = ray.get(coord.run_iteration.remote())
             iterations += 1
             for e in new:

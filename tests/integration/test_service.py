@@ -200,6 +200,17 @@ def test_resume_continues_a_stopped_run(ray_session, tmp_path, tiny_cfg):
 
     with pytest.raises(ConfigError, match="already complete"):
         prepare(["--resume", str(out)])
+    # A run that finished all its steps but died before its summary: --resume writes it,
+    # and logs the resume (nothing else runs again).
+    (out / "summary.json").unlink()
+    _, prep3 = prepare(["--resume", str(out)])
+    assert execute(prep3, progress=False) is not None
+    again = read_events(out / "events.jsonl")
+    assert again[: prep3.kept_events] == events[: prep3.kept_events]
+    new = [e["kind"] for e in again[prep3.kept_events:]]
+    assert new[0] == "resumed" and set(new) <= {"resumed", "checkpoint"}
+    assert algo_events(again) == algo_events(straight)
+    assert (out / "summary.json").exists()
 
 
 BAD_INPUTS = [
