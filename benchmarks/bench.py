@@ -1,6 +1,6 @@
 """Benchmark suite: prints one table, every row measured side by side in the same run.
 
-    python benchmarks/bench.py                  # everything (about 15 minutes on 2 cores)
+    python benchmarks/bench.py                  # everything (about 20 minutes on 2 cores)
     python benchmarks/bench.py --only update    # one section: update | e2e | memory
     python benchmarks/bench.py --steps 20000    # end-to-end budget (default 10,000)
 
@@ -170,8 +170,20 @@ def sb3_model(threads: int):
         rb.add(rng.standard_normal((1, OBS)).astype(np.float32), rng.standard_normal((1, OBS)).astype(np.float32),
                rng.uniform(-1, 1, (1, ACT)).astype(np.float32), rng.standard_normal(1).astype(np.float32),
                np.zeros(1, dtype=bool), [{}])
-    model._logger = __import__("stable_baselines3.common.logger", fromlist=["x"]).configure(None, [""])
+    _quiet_logger(model)
     return model
+
+
+def _quiet_logger(model) -> None:
+    """An SB3 logger that writes nothing and leaves no SB3-<date> folder in /tmp."""
+    import atexit
+    import shutil
+
+    from stable_baselines3.common.logger import configure
+
+    folder = tempfile.mkdtemp(prefix="bench_sb3_log_")
+    atexit.register(shutil.rmtree, folder, True)
+    model.set_logger(configure(folder, []))
 
 
 # --------------------------------------------------------------------------- end to end
@@ -198,6 +210,7 @@ def _sb3_learn(steps: int, threads: int) -> float:
     model = SB3TD3("MlpPolicy", _sb3_env(), policy_kwargs={"net_arch": [256, 256]}, batch_size=B,
                    learning_starts=1000, device="cpu", seed=0, verbose=0,
                    action_noise=NormalActionNoise(np.zeros(ACT), 0.1 * np.ones(ACT)))
+    _quiet_logger(model)
     t = time.perf_counter()
     model.learn(total_timesteps=steps)
     torch.set_num_threads(1)
@@ -213,6 +226,7 @@ def e2e(steps: int) -> None:
     local Ray with 2 CPUs; steps/s over the run, without Ray's start) and SB3's TD3."""
     print(f"end to end on Hopper-v5, {steps:,} steps, learning from 1,000", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="bench_e2e_"))
+    print(f"  (run folders in {tmp})", flush=True)
     common = ["--env", "Hopper-v5", "--total-steps", str(steps), "--set", "td3.learning_starts=1000",
               "--set", f"terl.test_every={steps}", "--set", "checkpoint_every=0", "--num-cpus", "2"]
     rates = {}
