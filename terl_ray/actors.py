@@ -21,28 +21,15 @@ import ray
 from ray.exceptions import GetTimeoutError, ObjectLostError, RayActorError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from .buffer import ReplayBuffer
 from .config import RunConfig
 from .coordinator import Coordinator, Event
 from .envs import check_env
+from .buffer_actor import BufferActor
 from .individual import Individual
 from .procinfo import peak_rss_mib
 
 
 # --------------------------------------------------------------------------- buffer
-
-
-class _BufferServer(ReplayBuffer):
-    """The shared replay buffer, served from one actor."""
-
-    def ping(self) -> int:
-        return len(self)
-
-    def peak_rss_mib(self) -> float:
-        return peak_rss_mib()
-
-
-BufferActor = ray.remote(_BufferServer)
 
 
 class BufferClient:

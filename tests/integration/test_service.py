@@ -243,3 +243,20 @@ def test_existing_out_is_never_overwritten(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "already holds a run" in r.stderr and "--resume" in r.stderr
     assert (out / "events.jsonl").read_text() == '{"kind": "x"}\n'
+
+
+def test_buffer_actor_process_stays_lean(ray_session):
+    """The buffer actor's module imports no torch or gymnasium: its process holds the
+    buffer, not a deep-learning stack."""
+    import ray
+
+    from terl_ray.buffer_actor import BufferActor
+
+    buf = BufferActor.remote(3, 1, 1000)
+    try:
+        assert ray.get(buf.ping.remote()) == 0
+        assert not ray.get(buf.imported.remote("torch"))
+        assert not ray.get(buf.imported.remote("gymnasium"))
+        assert ray.get(buf.imported.remote("numpy"))  # (the check itself works)
+    finally:
+        ray.kill(buf)

@@ -1,0 +1,31 @@
+"""The shared replay buffer as a Ray actor.
+
+In a module of its own that imports neither torch nor gymnasium, so the buffer's process
+holds the buffer and Ray's worker, not a deep-learning stack (~200 MiB less per run).
+"""
+
+from __future__ import annotations
+
+import ray
+
+from .buffer import ReplayBuffer
+from .procinfo import peak_rss_mib
+
+
+class _BufferServer(ReplayBuffer):
+    """The shared replay buffer, served from one actor."""
+
+    def ping(self) -> int:
+        return len(self)
+
+    def peak_rss_mib(self) -> float:
+        return peak_rss_mib()
+
+    def imported(self, name: str) -> bool:
+        """Whether module ``name`` is loaded in this process (tests keep it lean)."""
+        import sys
+
+        return name in sys.modules
+
+
+BufferActor = ray.remote(_BufferServer)
