@@ -21,10 +21,10 @@ import ray
 from ray.exceptions import GetTimeoutError, ObjectLostError, RayActorError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
+from .buffer_actor import BufferActor
 from .config import RunConfig
 from .coordinator import Coordinator, Event
 from .envs import check_env
-from .buffer_actor import BufferActor
 from .individual import Individual
 from .procinfo import peak_rss_mib
 
@@ -258,7 +258,7 @@ class RayPopulation:
             return int(self.cfg.resources.stage2_threads)
         nodes = self.nodes()
         held = self.cpus * sum(1 for node in nodes if node == nodes[i])
-        return int(min(max(self.cfg.td3.torch_threads, 4), max(self.cfg.td3.torch_threads, round(held))))
+        return max(self.cfg.td3.torch_threads, min(4, round(held)))
 
     def give_cpus_to(self, i: int) -> int:
         self.sole_trainer = i

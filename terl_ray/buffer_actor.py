@@ -21,11 +21,5 @@ class _BufferServer(ReplayBuffer):
     def peak_rss_mib(self) -> float:
         return peak_rss_mib()
 
-    def imported(self, name: str) -> bool:
-        """Whether module ``name`` is loaded in this process (tests keep it lean)."""
-        import sys
-
-        return name in sys.modules
-
 
 BufferActor = ray.remote(_BufferServer)

@@ -187,9 +187,9 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     import ray
 
     from .actors import start_coordinator
-    from .procinfo import peak_rss_mib
     from .outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
                           write_config, write_tests_csv)
+    from .procinfo import peak_rss_mib
 
     cfg, run_dir = prep.cfg, prep.run_dir
     events_path = run_dir / "events.jsonl"

@@ -252,11 +252,14 @@ def test_buffer_actor_process_stays_lean(ray_session):
 
     from terl_ray.buffer_actor import BufferActor
 
+    def imported(_buffer, name):
+        return name in sys.modules
+
     buf = BufferActor.remote(3, 1, 1000)
     try:
         assert ray.get(buf.ping.remote()) == 0
-        assert not ray.get(buf.imported.remote("torch"))
-        assert not ray.get(buf.imported.remote("gymnasium"))
-        assert ray.get(buf.imported.remote("numpy"))  # (the check itself works)
+        assert not ray.get(buf.__ray_call__.remote(imported, "torch"))
+        assert not ray.get(buf.__ray_call__.remote(imported, "gymnasium"))
+        assert ray.get(buf.__ray_call__.remote(imported, "numpy"))  # (the check itself works)
     finally:
         ray.kill(buf)
