@@ -318,12 +318,21 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 class CoordinatorActor:
     """Runs the core :class:`Coordinator` next to the buffer; returns events in chunks.
 
-    The driver asks for one iteration at a time (:meth:`run_iteration`), writes the
-    events, draws progress, and can stop cleanly between calls.
+    The coordinator writes ``events.jsonl`` itself, as each event is emitted, and syncs
+    it before every checkpoint: the log and the checkpoints come from one process, in
+    order, so whatever stops the driver (a signal in the middle of an iteration, SIGKILL,
+    a lost head), the last checkpoint counts only events that are in the log. The driver
+    asks for one iteration at a time (:meth:`run_iteration`), draws progress from the
+    events it gets back, and can stop cleanly between calls.
+
+    Args:
+        sinks: more event subscribers, run in this actor (e.g. :mod:`terl_ray.faults`).
     """
 
     def __init__(self, cfg: RunConfig, run_dir: str, resume_from: str | None = None,
-                 scheduling: Any | None = None):
+                 scheduling: Any | None = None, sinks: Sequence[Any] = ()):
+        from .outputs import EventLog
+
         spec = check_env(cfg.env)
         self.cfg = cfg
         self.run_dir = run_dir
@@ -333,7 +342,8 @@ class CoordinatorActor:
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
         self.pop = RayPopulation(cfg, self.buffer, scheduling=scheduling)
-        self.coord = Coordinator(cfg, self.pop)
+        self.log = EventLog(Path(run_dir) / "events.jsonl")
+        self.coord = Coordinator(cfg, self.pop, sinks=[self.log, *sinks])
         if resume_from is not None:
             self.coord.load_checkpoint(resume_from)
         self._t0 = time.perf_counter()
@@ -372,14 +382,20 @@ class CoordinatorActor:
     def individual_nodes(self) -> list[str]:
         return self.pop.nodes()
 
+    def close_log(self) -> None:
+        """Sync and close ``events.jsonl`` (the driver reads it next)."""
+        self.log.close()
+
     def shutdown(self) -> None:
+        self.log.close()
         self.pop.kill()
         ray.kill(self.buffer, no_restart=True)
 
 
 def start_coordinator(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | None = None,
-                      scheduling: Any | None = None) -> Any:
-    """Create the coordinator actor on this node (it then creates buffer and population)."""
+                      scheduling: Any | None = None, sinks: Sequence[Any] = ()) -> Any:
+    """Create the coordinator actor on this node (it then creates buffer and population);
+    it appends the run's events to ``run_dir/events.jsonl``."""
     return CoordinatorActor.options(num_cpus=0, scheduling_strategy=scheduling or this_node_strategy()).remote(
-        cfg, str(run_dir), None if resume_from is None else str(resume_from), scheduling
+        cfg, str(run_dir), None if resume_from is None else str(resume_from), scheduling, list(sinks)
     )

@@ -34,10 +34,15 @@ class Outcome:
     """Who makes ``updates`` gradient updates now (None before learning starts)."""
     updates: int
     pso_due: bool
-    tests_due: int
-    """How many test points (multiples of test_every) this evaluation crossed."""
+    test_points: list[int]
+    """The test points (multiples of test_every) this evaluation crossed, usually none or one."""
     done: bool
     """t reached total_steps: the run stops after this slot."""
+
+    @property
+    def tests_due(self) -> int:
+        """How many test points this evaluation crossed."""
+        return len(self.test_points)
 
 
 class TwoStageController:
@@ -51,7 +56,7 @@ class TwoStageController:
                 i = c.next_individual()
                 fitness, steps = evaluate(i)
                 out = c.record(fitness, steps)
-                ...carry out out.copied_to_best / out.trained / out.pso_due / out.tests_due
+                ...carry out out.copied_to_best / out.trained / out.pso_due / out.test_points
                 if out.done: break
             c.end_iteration()
     """
@@ -179,9 +184,9 @@ class TwoStageController:
         if pso_due:
             self.steps_since_pso = 0
         # Spec, "Reported performance": test b every test_every total steps.
-        tests_due = 0
+        test_points = []
         while self.t >= self.next_test_t:
-            tests_due += 1
+            test_points.append(self.next_test_t)
             self.next_test_t += self.test_every
         out = Outcome(
             iteration=self.iteration,
@@ -200,7 +205,7 @@ class TwoStageController:
             trained=trained,
             updates=updates,
             pso_due=pso_due,
-            tests_due=tests_due,
+            test_points=test_points,
             done=self.done,
         )
         self.slot += 1

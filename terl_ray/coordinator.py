@@ -197,10 +197,17 @@ class Coordinator:
         return events
 
     def checkpoint(self, run_dir: str | Path) -> list[Event]:
-        """Emit a ``checkpoint`` event, then save (the saved event count includes it)."""
+        """Emit a ``checkpoint`` event, then save (the saved event count includes it).
+
+        Sinks with a ``sync`` method (the event log) are synced first: the checkpoint
+        never counts an event that is not durably written.
+        """
         ev: list[Event] = []
         path = Path(run_dir) / "checkpoints" / f"{CHECKPOINT_PREFIX}{self.ctrl.t:010d}"
         self.emit({"kind": "checkpoint", "t": self.ctrl.t, "path": str(path.relative_to(run_dir))}, ev)
+        for s in self.sinks:
+            if hasattr(s, "sync"):
+                s.sync()
         self.save_checkpoint(run_dir)
         return ev
 
@@ -258,8 +265,8 @@ class Coordinator:
             self.emit(outcome_event(out), ev)
             if out.pso_due:  # line 28, checked after every evaluation (spec)
                 self._pso(ev)
-            for _ in range(out.tests_due):
-                self._test(ev)
+            if out.test_points:  # one test, at the step it runs, for every point crossed
+                self._test(ev, due=out.test_points)
             if out.done:
                 break
 
@@ -275,7 +282,9 @@ class Coordinator:
         - an individual samples from the buffer as it is when it trains, which may hold
           episodes of slots that come later in index_list, or miss earlier ones;
         - whether a slot trains depends on the buffer's size when it trains;
-        - PSO (at most one) and the tests due in the iteration run after the iteration.
+        - PSO (at most one) and the test due in the iteration run after the iteration; the
+          test is recorded at the step count when it runs (``t``), with the test points it
+          stands for in ``due_t``.
         """
         ctrl = self.ctrl
         t0 = ctrl.t
@@ -292,11 +301,11 @@ class Coordinator:
             rec["updates"] = int(res["updates"])
             self.emit(rec, ev)
             pso_due |= out.pso_due
-            test_points += [out.t] * out.tests_due
+            test_points += out.test_points
         if pso_due:
             self._pso(ev)
-        for t in test_points:  # labelled with the t of the slot that made them due
-            self._test(ev, due_t=t)
+        if test_points:  # one test after the iteration, recorded at the step it ran
+            self._test(ev, due=test_points)
 
     # ------------------------------------------------------------------ PSO and tests
 
@@ -312,24 +321,27 @@ class Coordinator:
         self._gather([self.pop.submit(i, "set_actor", new_x[i]) for i in range(n) if i != b])
         self.emit({"kind": "pso", "t": self.ctrl.t, "stage": self.ctrl.stage, "gbest": b}, ev)
 
-    def _test(self, ev: list[Event], final: bool = False, due_t: int | None = None) -> None:
+    def _test(self, ev: list[Event], final: bool = False, due: Sequence[int] = ()) -> None:
         """Test b with noise-free episodes; steps do not count toward t (spec).
 
-        ``due_t`` (parallel schedule): the t at which the test fell due, recorded as
-        ``t``; ``tested_at_t`` then says when it actually ran.
+        The record's ``t`` is always the step count when the test ran, for every schedule
+        and algorithm, so curves compare at equal steps. ``due`` are the test points
+        (multiples of ``test_every``) it stands for, recorded as ``due_t``: one point in the
+        sequential schedule, possibly more at the end of a parallel iteration (an
+        iteration can cross several points; b is tested once, when it is over).
         """
         b = self.ctrl.b
         returns = [float(x) for x in self._call(b, "test", self.cfg.terl.test_episodes)]
         rec = {
             "kind": "test",
-            "t": self.ctrl.t if due_t is None else due_t,
+            "t": self.ctrl.t,
             "stage": self.ctrl.stage,
             "individual": b,
             "returns": returns,
             "return_mean": float(np.mean(returns)),
         }
-        if due_t is not None:
-            rec["tested_at_t"] = self.ctrl.t
+        if due:
+            rec["due_t"] = [int(x) for x in due]
         if final:
             rec["final"] = True
         self.num_tests += 1

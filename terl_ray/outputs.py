@@ -34,7 +34,12 @@ def _clean(x: Any) -> Any:
 
 
 class EventLog:
-    """Append-only JSONL writer, flushed after every record (nothing lost on a crash)."""
+    """Append-only JSONL writer, flushed after every record (nothing lost on a crash).
+
+    The coordinator owns it and calls :meth:`sync` before every checkpoint, so a
+    checkpoint never counts an event that is not on disk (``--resume`` keeps exactly the
+    events the checkpoint counts and sets the later ones aside).
+    """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -44,17 +49,38 @@ class EventLog:
         self._fh.write(json.dumps({k: _clean(v) for k, v in rec.items()}) + "\n")
         self._fh.flush()
 
+    def sync(self) -> None:
+        """Flush and fsync: every record written so far survives a crash of the machine."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
     def close(self) -> None:
-        self._fh.close()
+        if not self._fh.closed:
+            self.sync()
+            self._fh.close()
+
+
+def events_path(run_dir: str | Path) -> Path | None:
+    """A run folder's event log: ``events.jsonl``, else ``events.jsonl.gz`` (how result
+    folders committed to a repository keep it), else None."""
+    for name in ("events.jsonl", "events.jsonl.gz"):
+        p = Path(run_dir) / name
+        if p.is_file():
+            return p
+    return None
 
 
 def read_events(path: str | Path) -> list[dict]:
-    """All records of an ``events.jsonl`` file (a torn last line is ignored)."""
+    """All records of an ``events.jsonl`` file, plain or gzipped (``.gz``); a torn last
+    line is ignored."""
+    import gzip
+
     out = []
     p = Path(path)
     if not p.exists():
         return out
-    with open(p, encoding="utf-8") as fh:
+    opener = gzip.open if p.suffix == ".gz" else open
+    with opener(p, "rt", encoding="utf-8") as fh:
         for line in fh:
             line = line.strip()
             if not line:
@@ -90,6 +116,19 @@ def truncate_events(path: str | Path, keep: int) -> int:
     return len(tail)
 
 
+def remove_partial_checkpoints(run_dir: str | Path) -> int:
+    """Delete the half-written checkpoint folders (``checkpoints/.tmp_*``) a killed run
+    leaves; complete checkpoints are never touched. Returns how many went."""
+    import shutil
+
+    root = Path(run_dir) / "checkpoints"
+    gone = 0
+    for p in root.glob(".tmp_*") if root.is_dir() else ():
+        shutil.rmtree(p, ignore_errors=True)
+        gone += 1
+    return gone
+
+
 def test_rows(events: Iterable[dict]) -> list[dict]:
     """The tidy test table from a list of events."""
     import numpy as np
@@ -98,7 +137,9 @@ def test_rows(events: Iterable[dict]) -> list[dict]:
     for e in events:
         if e.get("kind") == "test":
             rows.append({
-                "t": int(e["t"]),
+                # Logs written before tests were recorded when they ran kept that step in
+                # `tested_at_t` (and the due point in `t`): read the step it ran at.
+                "t": int(e.get("tested_at_t", e["t"])),
                 "stage": int(e["stage"]),
                 "individual": int(e["individual"]),
                 "return_mean": float(e["return_mean"]),

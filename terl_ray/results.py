@@ -144,14 +144,15 @@ def _read_json(path: Path) -> dict[str, Any]:
 def stage2_start(run_dir: str | Path) -> int | None:
     """The t at which stage 2 (exploitation) began, or None if it never did.
 
-    Read from the ``stage`` record of ``events.jsonl``. A run folder without an event log
-    (e.g. a baseline) falls back to the first test taken in stage 2, if any.
+    Read from the ``stage`` record of ``events.jsonl`` (or ``events.jsonl.gz``, as committed
+    result folders keep it). A run folder without an event log (e.g. a baseline) falls back
+    to the first test taken in stage 2, if any.
     """
-    from .outputs import read_events
+    from .outputs import events_path, read_events
 
     p = Path(run_dir)
-    ev_path = p / "events.jsonl"
-    if ev_path.is_file():
+    ev_path = events_path(p)
+    if ev_path is not None:
         for rec in read_events(ev_path):
             if rec.get("kind") == "stage" and int(rec.get("stage", 0)) == 2:
                 return int(rec["t"])

@@ -95,8 +95,13 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     cfg = run_config(merge({}, base), **overrides)
     if cfg.algo == "td3":
         # The TD3 baseline is one individual that always trains: n = 1, and ratio 1.0 keeps
-        # it in stage 1 (no stage switch in its log), as the Tune grids do.
-        cfg = run_config(to_dict(cfg), **{"terl.pop_size": 1, "terl.ratio": 1.0})
+        # it in stage 1 (no stage switch in its log), as the Tune grids do. With one
+        # individual there is nothing to overlap: the schedule is sequential (a test runs
+        # right after the episode that crossed its point) unless one is asked for.
+        fixed = {"terl.pop_size": 1, "terl.ratio": 1.0}
+        if args.schedule is None and "schedule" not in overrides and "schedule" not in base:
+            fixed["schedule"] = "sequential"
+        cfg = run_config(to_dict(cfg), **fixed)
     elif cfg.algo in ("ppo", "sac"):
         raise ConfigError(f"algo = {cfg.algo!r} runs through Ray Tune (RLlib): use "
                           "python -m terl_ray.tune tune_configs/baselines_smoke.yaml")
@@ -166,7 +171,7 @@ def init_ray(address: str | None, num_cpus: int) -> None:
 
 
 def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | None = None,
-            on_events: Any = None, scheduling: Any = None) -> dict | None:
+            on_events: Any = None, scheduling: Any = None, coordinator_sinks: Any = ()) -> dict | None:
     """Run (or resume) on the current Ray; write outputs as events arrive.
 
     Args:
@@ -178,6 +183,11 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
         scheduling: a Ray scheduling strategy for all the run's actors (a Tune trial's
             placement group); default: coordinator and buffer on this node, individuals
             spread over the cluster.
+        coordinator_sinks: picklable event subscribers run inside the coordinator actor
+            (fault drills: :mod:`terl_ray.faults`).
+
+    The coordinator actor writes ``events.jsonl`` (see :class:`~terl_ray.actors.CoordinatorActor`);
+    this function only reads it, so stopping the driver at any moment loses no event.
 
     Returns the summary, or None if stopped early (Ctrl-C / ``stop_after_iterations``),
     in which case a checkpoint has been written and ``--resume`` continues the run.
@@ -187,20 +197,20 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     import ray
 
     from .actors import start_coordinator
-    from .outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
-                          write_config, write_tests_csv)
+    from .outputs import (finish_run, plot_learning_curve, read_events, remove_partial_checkpoints,
+                          truncate_events, write_config, write_tests_csv)
     from .procinfo import peak_rss_mib
 
     cfg, run_dir = prep.cfg, prep.run_dir
     events_path = run_dir / "events.jsonl"
     if prep.resume_from is not None:
         moved = truncate_events(events_path, prep.kept_events)
+        remove_partial_checkpoints(run_dir)
         print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside)", flush=True)
     else:
         write_config(run_dir, cfg)
     events = read_events(events_path)
-    log = EventLog(events_path)
-    coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling)
+    coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
     t_start = time.perf_counter()
     state = ray.get(coord.progress.remote())
     bar = None
@@ -227,8 +237,6 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
             pending = False
             new = ray.get(coord.run_iteration.remote())
             iterations += 1
-            for e in new:
-                log(e)
             events.extend(new)
             if any(e["kind"] == "test" for e in new):
                 write_tests_csv(run_dir, events)
@@ -250,9 +258,9 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
         if bar is not None:
             bar.close()
         print("\nstopping: writing a checkpoint ...", flush=True)
-        for e in ray.get(coord.checkpoint.remote()):
-            log(e)
-            events.append(e)
+        # Queued behind the iteration the coordinator may still be running: that iteration
+        # finishes, its events are logged, then the checkpoint counts them.
+        ray.get(coord.checkpoint.remote())
         print(f"stopped at t={ray.get(coord.progress.remote())['t']}; continue with: "
               f"python -m terl_ray.run --resume {run_dir}", flush=True)
     finally:
@@ -260,7 +268,8 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
             signal.signal(signal.SIGTERM, old)
         if bar is not None and not stopped:
             bar.close()
-        log.close()
+    ray.get(coord.close_log.remote())
+    events = read_events(events_path)  # the log as the coordinator wrote it: the whole truth
     write_tests_csv(run_dir, events)
     plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} on {cfg.env} (seed {cfg.seed})")
     perf = ray.get(coord.perf.remote())

@@ -52,9 +52,10 @@ because RLlib's ``TorchSquashedGaussian.to_deterministic()`` skips the tanh, ray
 issue #51544) -> the same unsquashing to the action bounds as RLlib's
 ``NormalizeAndClipActions``; PPO's observations go through the training
 ``MeanStdFilter``'s statistics without updating them. Test steps do not count. A test
-record keeps ``t`` = the multiple of ``test_every`` at which it fell due and
-``tested_at_t`` = the step count when it ran (a PPO iteration is 2,048 steps), the same
-convention as TERL's parallel schedule; a final test runs at the last step.
+record's ``t`` is the step count when it ran, and ``due_t`` lists the multiples of
+``test_every`` it stands for (a PPO iteration is 2,048 steps, so a test can run up to an
+iteration after its point, and one test covers every point an iteration crossed), the
+same convention as TERL's coordinator; a final test runs at the last step.
 
 Entry points: :func:`rllib_trainable` (the Tune function trainable; ``config["run"]`` is a
 RunConfig dict with ``algo`` 'ppo' or 'sac'), :func:`rllib_bundles` (its placement-group
@@ -363,6 +364,7 @@ class RLlibRun:
         import torch
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.sinks: list = []  # called with every event as it is emitted (run_rllib: the log)
         torch.set_num_threads(cfg.rllib.torch_threads)
         self.algo = build_algo_config(cfg).build_algo()
         _drop_empty_logdir(self.algo)
@@ -389,19 +391,21 @@ class RLlibRun:
         rec["wall_time"] = round(self.wall_time(), 4)
         self.num_events += 1
         out.append(rec)
+        for s in self.sinks:  # the event log: written as emitted, before any checkpoint counts it
+            s(rec)
 
     @property
     def done(self) -> bool:
         return self.t >= self.cfg.total_steps
 
-    def _test(self, out: list[dict], due_t: int | None = None, final: bool = False) -> None:
+    def _test(self, out: list[dict], due: list[int] | None = None, final: bool = False) -> None:
         t0 = time.perf_counter()
         returns = self.tester.run(self.algo, self.cfg.terl.test_episodes)
         self.timing["test_s"] += time.perf_counter() - t0
-        rec = {"kind": "test", "t": self.t if due_t is None else int(due_t), "stage": 1, "individual": 0,
+        rec = {"kind": "test", "t": self.t, "stage": 1, "individual": 0,
                "returns": returns, "return_mean": float(np.mean(returns))}
-        if due_t is not None:
-            rec["tested_at_t"] = self.t
+        if due:
+            rec["due_t"] = [int(x) for x in due]
         if final:
             rec["final"] = True
         self.last_test_t = self.t
@@ -417,9 +421,12 @@ class RLlibRun:
         result = self.algo.train()
         self.timing["train_s"] += time.perf_counter() - t0
         self.t = _lifetime_steps(result)
+        due = []
         while self.t >= self.next_test_t and self.next_test_t <= self.cfg.total_steps:
-            self._test(ev, due_t=self.next_test_t)
+            due.append(self.next_test_t)
             self.next_test_t += self.cfg.terl.test_every
+        if due:  # one test, at the step count it runs
+            self._test(ev, due=due)
         if self.done and self.last_test_t != self.t:
             self._test(ev, final=True)
         return ev
@@ -432,6 +439,9 @@ class RLlibRun:
         ev: list[dict] = []
         path = self.run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}{self.t:010d}"
         self._emit({"kind": "checkpoint", "t": self.t, "path": str(path.relative_to(self.run_dir))}, ev)
+        for s in self.sinks:
+            if hasattr(s, "sync"):
+                s.sync()
         self.save(path)
         return ev
 
@@ -550,6 +560,7 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     events = read_events(events_path)
     log = EventLog(events_path)
     run = RLlibRun(cfg, run_dir, resume_from)
+    run.sinks.append(log)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -569,8 +580,6 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
             stopped = (bool(interrupted) or (until_t is not None and run.t >= until_t)) and not run.done
             if run.checkpoint_due() or run.done or stopped:
                 new += run.checkpoint()
-            for e in new:
-                log(e)
             events.extend(new)
             if any(e["kind"] == "test" for e in new):
                 write_tests_csv(run_dir, events)

@@ -171,7 +171,7 @@ def test_sac_runs_and_resumes_with_its_replay_buffer(ray_session, tmp_path):
     tests = assert_shared_format(out, "sac", "Pendulum-v1", 2, 750, 2)
     # SAC samples in fragments that divide test_every: every test runs exactly when due.
     assert [e["t"] for e in tests] == [250, 500, 750]
-    assert all(e["tested_at_t"] == e["t"] for e in tests)
+    assert all(e["due_t"] == [e["t"]] for e in tests)
 
 
 def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path, monkeypatch):

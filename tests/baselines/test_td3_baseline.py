@@ -114,7 +114,10 @@ def test_td3_cli_runs_on_ray_and_writes_the_shared_format(ray_session, tmp_path)
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     assert (cfg["terl"]["pop_size"], cfg["terl"]["ratio"], cfg["schedule"]) == (1, 1.0, "sequential")
     tests = [e for e in read_events(out / "events.jsonl") if e["kind"] == "test"]
-    assert all(e["stage"] == 1 for e in tests) and not any("tested_at_t" in e for e in tests)
+    assert all(e["stage"] == 1 for e in tests)
+    # Sequential: each test runs right after the episode that crossed its point (Pendulum
+    # episodes are 200 steps) and is recorded at the step count when it ran.
+    assert all(0 <= e["t"] - e["due_t"][-1] < 200 for e in tests if not e.get("final"))
 
 
 def test_td3_entry_point_refuses_another_algo(capsys):

@@ -65,7 +65,10 @@ def test_cli_end_to_end(ray_session, tmp_path, tiny_cfg):
     assert list_checkpoints(out), "no checkpoint written"
     events = read_events(out / "events.jsonl")
     tests = [e for e in events if e["kind"] == "test"]
-    assert [e["t"] for e in tests][:3] == [600, 1200, 1800]
+    # Parallel stage-1 iteration 0 (t 0-1200) crosses test points 600 and 1200: b is tested
+    # once, after it, and the test is recorded at the step when it ran.
+    assert (tests[0]["t"], tests[0]["due_t"]) == (1200, [600, 1200])
+    assert all(e["t"] >= max(e["due_t"]) for e in tests if not e.get("final"))
     assert max(e["t"] for e in events) == cfg.total_steps
     summary = json.loads((out / "summary.json").read_text())
     assert summary["total_steps"] == cfg.total_steps
@@ -263,3 +266,76 @@ def test_buffer_actor_process_stays_lean(ray_session):
         assert ray.get(buf.__ray_call__.remote(imported, "numpy"))  # (the check itself works)
     finally:
         ray.kill(buf)
+
+
+# --------------------------------------------------------------------------- stops
+
+
+def _straight(cfg, tmp_path):
+    d = tmp_path / "straight"
+    d.mkdir(exist_ok=True)
+    return Coordinator(cfg, LocalPopulation(cfg)).run(run_dir=d)
+
+
+def _resume_and_compare(out, cfg, tmp_path):
+    """--resume the run in ``out`` to the end; its log must replay exactly and equal a
+    straight run of the same seed (minus wall times and service records)."""
+    from terl_ray.run import execute, prepare
+
+    _, prep = prepare(["--resume", str(out)])
+    assert execute(prep, progress=False) is not None
+    events = read_events(out / "events.jsonl")
+    check_log(events, cfg, exact=True)
+    assert algo_events(events) == algo_events(_straight(cfg, tmp_path))
+    return events
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_in_the_middle_of_an_iteration_loses_no_event(ray_session, tmp_path, tiny_cfg, signum):
+    """The driver gets SIGTERM (ray job stop) / SIGINT (Ctrl-C) while the coordinator is in
+    the middle of an iteration: the iteration finishes, the checkpoint after it counts only
+    logged events, and the resumed run equals a straight run."""
+    from terl_ray.faults import SignalOnEvent
+    from terl_ray.run import execute, prepare
+
+    cfg = tiny_cfg(schedule="sequential", total_steps=3600)
+    out = tmp_path / "sig"
+    _, prep = prepare(["--config", str(write_yaml(tmp_path, cfg)), "--out", str(out)])
+    # Evaluation 9 is slot 2 of iteration 1 (6 slots of 200 steps per iteration).
+    hook = SignalOnEvent(os.getpid(), "evaluation", nth=9, signum=signum)
+    assert execute(prep, progress=False, coordinator_sinks=[hook]) is None
+    logged = read_events(out / "events.jsonl")
+    ckpt = list_checkpoints(out)[-1]
+    counted = json.loads((ckpt / "coordinator.json").read_text())["num_events"]
+    assert counted <= len(logged), f"the checkpoint counts {counted} events, the log holds {len(logged)}"
+    assert [e["kind"] for e in logged].count("evaluation") >= 12  # iteration 1 was finished, not lost
+    _resume_and_compare(out, cfg, tmp_path)
+
+
+_KILL_SCRIPT = """
+import os, signal, sys
+from terl_ray.faults import SignalOnEvent
+from terl_ray.run import execute, init_ray, prepare
+args, prep = prepare(["--config", sys.argv[1], "--out", sys.argv[2]])
+init_ray(None, 2)
+execute(prep, progress=False,
+        coordinator_sinks=[SignalOnEvent(os.getpid(), sys.argv[3], int(sys.argv[4]), signal.SIGKILL)])
+"""
+
+
+@pytest.mark.parametrize("kind,nth", [("evaluation", 9), ("checkpoint", 2)])
+def test_sigkill_of_the_driver_loses_no_event(ray_session, tmp_path, tiny_cfg, kind, nth):
+    """SIGKILL of the driver in the middle of an iteration (evaluation 9, after the
+    checkpoint at t = 1,200), or at the very moment the second checkpoint is being written: --resume continues from the last complete checkpoint with
+    a log that replays and equals a straight run."""
+    cfg = tiny_cfg(schedule="sequential", total_steps=3600)
+    out = tmp_path / "killed"
+    r = subprocess.run([sys.executable, "-c", _KILL_SCRIPT, str(write_yaml(tmp_path, cfg)), str(out), kind, str(nth)],
+                       capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[2])
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    assert not (out / "summary.json").exists()
+    assert list_checkpoints(out), "the checkpoint at t = 1,200 was complete before the kill"
+    ckpt = list_checkpoints(out)[-1]
+    counted = json.loads((ckpt / "coordinator.json").read_text())["num_events"]
+    assert counted <= len(read_events(out / "events.jsonl"))
+    _resume_and_compare(out, cfg, tmp_path)

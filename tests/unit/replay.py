@@ -55,7 +55,7 @@ def check_event_log(
             None or the evaluated individual in stage 1 (None or b in stage 2), it must not
             be None once the iteration started with ``learning_starts`` steps in the buffer,
             and PSO/test events may come at the end of their iteration (PSO events due in
-            one iteration may be merged into one).
+            one iteration may be merged into one; one test covers all the points due).
         complete: the log covers a whole run (t reached total_steps, final test present).
 
     Returns:
@@ -83,7 +83,7 @@ def check_event_log(
     pso_pending = 0  # strict mode: a due PSO not yet seen (0 or 1)
     pso_seen_this_iter = 0
     pso_due_this_iter = 0
-    tests_pending: list[int] = []  # the t of the evaluation that made each pending test due
+    tests_pending: list[int] = []  # test points (multiples of test_every) due, not yet tested
     last_test_t = None
     final_test_seen = False
     summary = {"iterations": 0, "evaluations": 0, "pso": 0, "tests": 0, "copies": 0,
@@ -209,7 +209,7 @@ def check_event_log(
                 pso_pending += 1
                 pso_due_this_iter += 1
             while t >= next_test_t:
-                tests_pending.append(t)
+                tests_pending.append(next_test_t)
                 next_test_t += test_every
             slot += 1
 
@@ -229,9 +229,10 @@ def check_event_log(
 
         elif kind == "test":
             expect(not final_test_seen, "test after the final test", idx, ev)
-            # A deferred test (parallel schedule) is labelled with the t at which it fell
-            # due and says in `tested_at_t` when it ran; otherwise both are the current t.
-            expect(ev.get("tested_at_t", t) == t, f"test ran at t={ev.get('tested_at_t')}, replay t={t}", idx, ev)
+            # Every test is recorded at the step count when it ran; `due_t` lists the test
+            # points (multiples of test_every) it stands for, all those due by then.
+            expect(ev["t"] == t, f"test recorded at t={ev['t']}, it ran at replay t={t}", idx, ev)
+            expect("tested_at_t" not in ev, "tested_at_t is gone: t is when the test ran", idx, ev)
             expect(ev["individual"] == b, f"test of {ev['individual']}, replay b = {b}", idx, ev)
             expect(ev.get("stage", stage) == stage, f"test stage {ev.get('stage')}, replay stage {stage}", idx, ev)
             rets = [float(x) for x in ev["returns"]]
@@ -240,14 +241,15 @@ def check_event_log(
                    "return_mean is not the mean of returns", idx, ev)
             if ev.get("final"):
                 expect(done, "final test before the budget ran out", idx, ev)
-                expect(ev["t"] == t, f"final test at t={ev['t']}, replay t={t}", idx, ev)
                 expect(not tests_pending, "final test while scheduled tests were still due", idx, ev)
                 expect(last_test_t != t, "final test repeats a test taken at the same t", idx, ev)
+                expect(not ev.get("due_t"), "the final test stands for no test point", idx, ev)
                 final_test_seen = True
             else:
                 expect(bool(tests_pending), f"test at t={ev['t']} that was not due", idx, ev)
-                due_t = tests_pending.pop(0)
-                expect(ev["t"] == due_t, f"test labelled t={ev['t']}, it fell due at t={due_t}", idx, ev)
+                expect(ev.get("due_t") == tests_pending,
+                       f"test stands for points {ev.get('due_t')}, the points due are {tests_pending}", idx, ev)
+                tests_pending = []
             last_test_t = t
             summary["tests"] += 1
         prev_kind = kind

@@ -58,10 +58,10 @@ def drive_log(c, fitness_of, steps_of, test_episodes=2):
             ev.append(outcome_event(out))
             if out.pso_due:
                 ev.append({"kind": "pso", "t": c.t, "stage": c.stage, "gbest": c.b})
-            for _ in range(out.tests_due):
+            if out.test_points:
                 rets = [float(-k), float(-k - 1)][:test_episodes]
                 ev.append({"kind": "test", "t": c.t, "stage": c.stage, "individual": c.b, "returns": rets,
-                           "return_mean": sum(rets) / len(rets)})
+                           "return_mean": sum(rets) / len(rets), "due_t": list(out.test_points)})
                 last_test_t = c.t
             if out.done:
                 break
@@ -255,10 +255,11 @@ def test_tests_due_every_test_every_steps():
     got = []
     for _ in range(3):
         _, outs = run_iteration(c, [0.0, 0.0], steps=300)
-        got += [(o.t, o.tests_due) for o in outs]
-    assert got == [(300, 0), (600, 1), (900, 0), (1200, 1), (1500, 1), (1800, 0)]
+        got += [(o.t, o.test_points) for o in outs]
+    assert got == [(300, []), (600, [500]), (900, []), (1200, [1000]), (1500, [1500]), (1800, [])]
     _, outs = run_iteration(c, [0.0, 0.0], steps=1200)  # 3000 crosses 2000, 2500, 3000
-    assert [(o.t, o.tests_due) for o in outs] == [(3000, 3), (4200, 2)]
+    assert [(o.t, o.test_points, o.tests_due) for o in outs] == [(3000, [2000, 2500, 3000], 3),
+                                                                  (4200, [3500, 4000], 2)]
 
 
 def test_learning_starts_gates_updates():
@@ -356,11 +357,11 @@ def test_random_sequences_match_the_independent_replay(seed):
     assert s["t"] == c.t and s["B"] == c.B and s["L"] == c.L and s["b"] == c.b and s["e"] == c.e
 
 
-def _log():
-    c = make(n=3, total=3000, ratio=0.4, ls=300, pso=(600, 200), test_every=500)
+def _log(test_every=500):
+    c = make(n=3, total=3000, ratio=0.4, ls=300, pso=(600, 200), test_every=test_every)
     rng = random.Random(7)
     ev = drive_log(c, lambda k, i: rng.uniform(-100, 0) + k, lambda k, i: 100)
-    args = (3, 3000, 0.4, 300, (600, 200), 500)
+    args = (3, 3000, 0.4, 300, (600, 200), test_every)
     s = check_event_log(ev, *args)
     assert s["copies"] > 0 and s["pso"] > 0 and s["stage2_t"] is not None and s["trained_none"] > 0
     return ev, args
@@ -430,7 +431,7 @@ def test_replay_rejects_corrupted_logs(mutation):
 
 
 def test_replay_non_exact_mode_accepts_deferred_pso_and_tests_but_not_wrong_trained():
-    ev, args = _log()
+    ev, args = _log(test_every=250)  # an iteration (600 steps) crosses two test points
     # Move every stage-1 PSO/test event to the end of its iteration, like the parallel
     # schedule, and drop training in one stage-1 slot whose iteration began before
     # learning_starts.
@@ -444,17 +445,21 @@ def test_replay_non_exact_mode_accepts_deferred_pso_and_tests_but_not_wrong_trai
             continue
         out.append(x)
     out += held
-    # A deferred PSO carries the t at which it ran; a deferred test keeps the t at which
-    # it fell due and says when it ran in tested_at_t (as the coordinator writes them).
-    t = 0
+    # A deferred PSO or test carries the t at which it ran; tests deferred to the same
+    # point merge into one that stands for all their points (as the coordinator writes them).
+    t, merged = 0, []
     for x in out:
         if x["kind"] == "evaluation":
             t = x["t"]
-        elif x["kind"] == "pso":
+        elif x["kind"] in ("pso", "test"):
+            moved = x["t"] != t
             x["t"] = t
-        elif x["kind"] == "test" and x["t"] != t:
-            x["tested_at_t"] = t
-    assert any("tested_at_t" in x for x in out)
+            if x["kind"] == "test" and moved and merged and merged[-1]["kind"] == "test" and merged[-1]["t"] == t:
+                merged[-1]["due_t"] += x["due_t"]
+                continue
+        merged.append(x)
+    out = merged
+    assert any(x["kind"] == "test" and len(x.get("due_t", [])) > 1 for x in out)
     assert out != ev
     with pytest.raises(ReplayError):
         check_event_log(out, *args)  # strict mode refuses deferred events
@@ -462,8 +467,13 @@ def test_replay_non_exact_mode_accepts_deferred_pso_and_tests_but_not_wrong_trai
     out[k]["trained"], out[k]["updates"] = None, 0
     check_event_log(out, *args, exact_training=False)
     bad = copy.deepcopy(out)
-    k = _first(bad, lambda x: "tested_at_t" in x)
-    bad[k]["t"] = bad[k]["tested_at_t"]  # a deferred test must keep the t at which it fell due
+    k = _first(bad, lambda x: len(x.get("due_t", [])) > 1)
+    bad[k]["t"] = bad[k]["due_t"][0]  # labelled at its first due point instead of when it ran
+    with pytest.raises(ReplayError):
+        check_event_log(bad, *args, exact_training=False)
+    bad = copy.deepcopy(out)
+    k = _first(bad, lambda x: len(x.get("due_t", [])) > 1)
+    bad[k]["due_t"] = bad[k]["due_t"][:1]  # a test point left out
     with pytest.raises(ReplayError):
         check_event_log(bad, *args, exact_training=False)
     bad = copy.deepcopy(out)
