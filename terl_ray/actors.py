@@ -25,6 +25,7 @@ from .buffer_actor import BufferActor
 from .config import RunConfig
 from .coordinator import Coordinator, Event
 from .envs import check_env
+from .errors import BufferLostError
 from .individual import Individual
 from .procinfo import peak_rss_mib
 
@@ -38,8 +39,8 @@ class BufferClient:
     def __init__(self, handle: Any):
         self.handle = handle
 
-    def add_episode(self, episode: dict[str, np.ndarray]) -> int:
-        return ray.get(self.handle.add_episode.remote(episode))
+    def add_episode(self, episode: dict[str, np.ndarray], key: Any = None, fitness: float = 0.0) -> Any:
+        return ray.get(self.handle.add_episode.remote(episode, key, fitness))
 
     def sample_many(self, num_batches: int, batch_size: int, seed: int) -> dict[str, np.ndarray]:
         return ray.get(self.handle.sample_many.remote(num_batches, batch_size, seed))
@@ -66,10 +67,11 @@ def individual_cpus(cfg: RunConfig) -> float:
 class _Call:
     """A launched call: what was asked (for a retry after a restore) and its ref."""
 
-    __slots__ = ("target", "method", "args", "ref")
+    __slots__ = ("target", "method", "args", "ref", "relaunches")
 
     def __init__(self, target: int | str, method: str, args: tuple, ref: Any):
         self.target, self.method, self.args, self.ref = target, method, args, ref
+        self.relaunches = 0
 
 
 #: What a call raises when its individual's process or node is lost: ActorDiedError,
@@ -155,23 +157,43 @@ class RayPopulation:
                 restores[0]["retried_steps"] = int(steps)
         return out
 
+    #: Relaunches of one call whose individuals and buffer all answer a ping (a lost
+    #: object, say) before the run stops instead of trying again.
+    max_relaunches = 3
+
     def _recover(self, h: _Call, exc: Exception) -> list[dict]:
         """Restore every dead individual the call depends on, then launch it again.
-        Returns the records of the restores it made."""
-        if h.target == "buffer":
-            raise RuntimeError(
-                "the replay-buffer actor died; restart the run with --resume from its last checkpoint"
-            ) from exc
+        Returns the records of the restores it made.
+
+        Raises:
+            BufferLostError: the buffer actor is gone (its contents since the last
+                checkpoint with it): the run must stop and continue with ``--resume``.
+            RuntimeError: the call keeps failing although everything it needs is alive.
+        """
+        if h.target == "buffer" or not self._buffer_alive():
+            raise BufferLostError(f"the replay-buffer actor died ({repr(exc).splitlines()[0][:200]})") from exc
         detected_at, before = time.time(), len(self._restored)
         targets = {int(h.target)} | {int(a.target) for a in h.args if isinstance(a, _Call) and a.target != "buffer"}
-        for i in sorted(targets):
-            if not self._alive(i):
-                self._restore(i, repr(exc).splitlines()[0][:300], retried=h.method, detected_at=detected_at)
+        dead = [i for i in sorted(targets) if not self._alive(i)]
+        for i in dead:
+            self._restore(i, repr(exc).splitlines()[0][:300], retried=h.method, detected_at=detected_at)
+        if not dead:
+            h.relaunches += 1
+            if h.relaunches > self.max_relaunches:
+                raise RuntimeError(f"{h.method} on individual {h.target} failed {h.relaunches} times although "
+                                   f"every actor it needs is alive; last error: {repr(exc)[:300]}") from exc
         for a in h.args:
             if isinstance(a, _Call):
                 a.ref = self._launch(a.target, a.method, a.args)
         h.ref = self._launch(h.target, h.method, h.args)
         return self._restored[before:]
+
+    def _buffer_alive(self) -> bool:
+        try:
+            ray.get(self.buffer.ping.remote(), timeout=60)
+            return True
+        except (RayActorError, GetTimeoutError):
+            return False
 
     def _alive(self, i: int) -> bool:
         try:
@@ -356,12 +378,16 @@ class CoordinatorActor:
             ev.extend(self.coord.run_iteration())
             if self.coord.checkpoint_due() and not self.coord.done:
                 ev.extend(self.coord.checkpoint(self.run_dir))
-        if self.coord.done:
+        if self.coord.done and self.coord.stopped is None:
             ev.extend(self.coord.finish())
             ev.extend(self.coord.checkpoint(self.run_dir))
         return ev
 
     def checkpoint(self) -> list[Event]:
+        """A checkpoint now (the driver stops); none once the run stopped on an error,
+        so the last one keeps the last good state."""
+        if self.coord.stopped is not None:
+            return []
         return self.coord.checkpoint(self.run_dir)
 
     def progress(self) -> dict:
@@ -370,7 +396,11 @@ class CoordinatorActor:
     def perf(self) -> dict:
         """Where the wall time went (see README, "Performance")."""
         infos = ray.get([a.info.remote() for a in self.pop.actors])
-        rss = {"coordinator": peak_rss_mib(), "buffer": ray.get(self.buffer.peak_rss_mib.remote()),
+        try:
+            buffer_rss = ray.get(self.buffer.peak_rss_mib.remote(), timeout=30)
+        except (RayActorError, GetTimeoutError):  # the buffer was lost (the run stopped)
+            buffer_rss = None
+        rss = {"coordinator": peak_rss_mib(), "buffer": buffer_rss,
                "individuals": [i["peak_rss_mib"] for i in infos]}
         return perf_breakdown(self.coord.timing, infos) | {
             "stage2_threads": self.coord.b_threads, "peak_rss_mib": rss,

@@ -29,6 +29,10 @@ class ReplayBuffer:
         self.ptr = 0
         self.size = 0
         self.total_added = 0
+        # key -> (fitness, steps) of the episodes added under a key, most recent last; only
+        # a retried call ever repeats a key, right after its first attempt, so a short
+        # memory suffices (and a checkpoint need not keep it: keys after it are new).
+        self._keys: dict = {}
 
     def __len__(self) -> int:
         return self.size
@@ -37,9 +41,25 @@ class ReplayBuffer:
         """Transitions held (a plain method, so a remote handle can call it)."""
         return self.size
 
-    def add_episode(self, episode: dict[str, np.ndarray]) -> int:
-        """Append a whole episode (arrays with a leading time axis); returns the new size."""
+    #: How many episode keys the buffer remembers.
+    KEY_MEMORY = 4096
+
+    def add_episode(self, episode: dict[str, np.ndarray], key=None, fitness: float = 0.0):
+        """Append a whole episode (arrays with a leading time axis); returns the new size.
+
+        Idempotent per ``key`` (any hashable; the coordinator's (iteration, slot)): an
+        episode offered again under a key already added is dropped, and the call returns
+        ``(fitness, steps)`` of the first one instead of the size, so a call retried
+        after its individual was lost never duplicates data.
+        """
         n = len(episode["rew"])
+        if key is not None:
+            key = tuple(key) if isinstance(key, list) else key
+            if key in self._keys:
+                return self._keys[key]
+            self._keys[key] = (float(fitness), int(n))
+            if len(self._keys) > self.KEY_MEMORY:
+                del self._keys[next(iter(self._keys))]
         if n == 0:
             return self.size
         self.total_added += n  # every transition offered, including any dropped below

@@ -27,6 +27,7 @@ from .buffer import ReplayBuffer
 from .config import RunConfig, from_dict, to_dict
 from .controller import TwoStageController, outcome_event
 from .envs import check_env
+from .errors import BufferLostError, NonFiniteError
 from .individual import Individual
 from .pso import pso_population
 
@@ -137,6 +138,8 @@ class Coordinator:
         # Updates each individual made, and as of its restore point (for `restore` events).
         self.updates_by = [0] * cfg.terl.pop_size
         self.updates_at_restore_point = [0] * cfg.terl.pop_size
+        # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
+        self.stopped: str | None = None
 
     # ------------------------------------------------------------------ events
 
@@ -177,7 +180,8 @@ class Coordinator:
 
     @property
     def done(self) -> bool:
-        return self.ctrl.done
+        """The budget is spent, or the run stopped (:attr:`stopped` says why)."""
+        return self.ctrl.done or self.stopped is not None
 
     def run(self, until_t: int | None = None, run_dir: str | Path | None = None) -> list[Event]:
         """Run iterations until the budget (or ``until_t`` total steps) is reached.
@@ -190,7 +194,7 @@ class Coordinator:
             events.extend(self.run_iteration())
             if run_dir is not None and self.checkpoint_due() and not self.done:
                 events.extend(self.checkpoint(run_dir))
-        if self.done:
+        if self.done and self.stopped is None:
             events.extend(self.finish())
             if run_dir is not None:
                 events.extend(self.checkpoint(run_dir))
@@ -221,6 +225,24 @@ class Coordinator:
 
     def _run_iteration(self) -> list[Event]:
         ev: list[Event] = []
+        try:
+            self._iteration(ev)
+        except NonFiniteError as exc:
+            # Detected where it arose, before it entered the buffer or another actor. No
+            # checkpoint follows: the last one holds the last good state.
+            # (str() of an error raised in a Ray actor is Ray's whole traceback: use the fields.)
+            self._stop(ev, f"non-finite {exc.quantity} in individual {exc.individual} at t={self.ctrl.t}",
+                       individual=exc.individual, quantity=exc.quantity)
+        except BufferLostError as exc:
+            self._stop(ev, f"{exc.args[0] if exc.args else 'the replay-buffer actor died'} at t={self.ctrl.t}")
+        return ev
+
+    def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
+        self.stopped = reason
+        self._flush_restores(ev)
+        self.emit({"kind": "stopped", "t": self.ctrl.t, "reason": reason, **fields}, ev)
+
+    def _iteration(self, ev: list[Event]) -> None:
         self._emit_pending(ev)
         self._flush_restores(ev)
         rec = self.ctrl.begin_iteration()
@@ -237,7 +259,6 @@ class Coordinator:
             self._iteration_sequential(ev)
         self.ctrl.end_iteration()  # lines 26-27
         self._flush_restores(ev)
-        return ev
 
     def _parallel_ok(self) -> bool:
         """The parallel schedule runs a whole stage-1 iteration at once, as long as the
@@ -256,7 +277,8 @@ class Coordinator:
         while ctrl.has_next():
             i = ctrl.next_individual()
             random = ctrl.t < self.cfg.td3.random_steps
-            fitness, steps = self._call(i, "evaluate", random)  # line 10
+            key = (ctrl.iteration, ctrl.slot)  # names the episode: a retried call never adds it twice
+            fitness, steps = self._call(i, "evaluate", random, key)  # line 10
             out = ctrl.record(fitness, steps)  # lines 11-19, 22-25 bookkeeping
             if out.copied_to_best:  # line 21: copy P_i's actor into P_b (no trip through here)
                 self._gather([self.pop.submit(out.b, "set_actor", self.pop.submit(i, "get_actor"))])
@@ -289,8 +311,9 @@ class Coordinator:
         ctrl = self.ctrl
         t0 = ctrl.t
         random = t0 < self.cfg.td3.random_steps
-        handles = [self.pop.submit(i, "run_slot", True, self.cfg.td3.learning_starts, t0 if not random else -1)
-                   for i in ctrl.index_list]
+        handles = [self.pop.submit(i, "run_slot", True, self.cfg.td3.learning_starts, t0 if not random else -1,
+                                   (ctrl.iteration, k))
+                   for k, i in enumerate(ctrl.index_list)]
         results = self._gather(handles)
         pso_due, test_points = False, []
         for res in results:
@@ -313,7 +336,7 @@ class Coordinator:
         """Move every actor but b a random fraction toward gBest (spec, "PSO")."""
         if self.pop.n == 1: return  # noqa: E701 - one individual (TD3 baseline): no PSO, no event
         n, b = self.pop.n, self.ctrl.b
-        xs = self._gather([self.pop.submit(i, "get_actor") for i in range(n)])
+        xs = self._gather([self.pop.submit(i, "get_actor") for i in range(n)])  # each refuses non-finite weights
         if self.velocities is None:
             self.velocities = [np.zeros_like(x) for x in xs]
         p = self.cfg.pso
@@ -445,7 +468,7 @@ class Coordinator:
     def progress(self) -> dict:
         c = self.ctrl
         return {"t": c.t, "stage": c.stage, "b": c.b, "e": c.e, "iteration": c.iteration,
-                "B": [_finite(x) for x in c.B], "done": c.done}
+                "B": [_finite(x) for x in c.B], "done": self.done, "stopped": self.stopped}
 
 
 def list_checkpoints(run_dir: str | Path) -> list[Path]:

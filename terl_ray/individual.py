@@ -17,13 +17,14 @@ import numpy as np
 import torch
 
 from .config import RunConfig
+from .errors import NonFiniteError
 from .envs import check_env, env_rng_state, make_env, set_env_rng_state
 from .procinfo import peak_rss_mib
 from .td3 import TD3Learner
 
 
 class BufferLike(Protocol):
-    def add_episode(self, episode: dict[str, np.ndarray]) -> int: ...
+    def add_episode(self, episode: dict[str, np.ndarray], key: Any = None, fitness: float = 0.0) -> Any: ...
 
     def length(self) -> int: ...
 
@@ -101,12 +102,26 @@ class Individual:
 
     # ----------------------------------------------------------------- Algorithm 2
 
+    def _check_finite(self, quantity: str, *values: Any) -> None:
+        for v in values:
+            if not np.all(np.isfinite(v)):
+                raise NonFiniteError(self.index, quantity)
+
     @_busy
-    def evaluate(self, random_actions: bool = False) -> tuple[float, int]:
+    def evaluate(self, random_actions: bool = False, key: Any = None) -> tuple[float, int]:
         """Algorithm 2: one episode with exploration noise; every transition goes to the
         shared buffer. Returns (fitness, steps).
 
         ``random_actions`` takes uniform actions instead (spec: optional random_steps).
+        ``key`` names this evaluation in the run (the coordinator's (iteration, slot)): a
+        call retried after this individual was lost and restored offers its episode under
+        the same key, and the buffer keeps only the first one that reached it; the
+        evaluation then returns that episode's fitness and steps, so the buffer holds
+        exactly the ``t`` transitions the controller counted.
+
+        Raises:
+            NonFiniteError: a non-finite action, observation or reward; the episode is
+                dropped, nothing of it enters the buffer.
         """
         env, pol = self.env, self.learner
         sigma = self.cfg.terl.sigma
@@ -124,6 +139,8 @@ class Individual:
                 a = self.rng.uniform(low, high).astype(np.float32)
             else:
                 a = pol.act(obs, sigma, self.rng)
+                if not np.all(np.isfinite(a)):  # NaN survives np.clip: a poisoned actor
+                    raise NonFiniteError(self.index, "action")
             next_obs, r, terminated, truncated, _ = env.step(a)
             if steps >= len(O):  # an env without a time limit: grow the episode arrays
                 O, A, R, N, T = (np.concatenate([x, np.zeros_like(x)]) for x in (O, A, R, N, T))
@@ -135,11 +152,15 @@ class Individual:
             if terminated or truncated:
                 break
         episode = {"obs": O[:steps], "act": A[:steps], "rew": R[:steps], "next_obs": N[:steps], "term": T[:steps]}
+        self._check_finite("observation", episode["obs"], episode["next_obs"])
+        self._check_finite("reward", episode["rew"], fitness)
         if self.buffer is None:
             raise RuntimeError("individual has no replay buffer attached")
-        self._buffer_call("add_episode", episode)
+        added = self._buffer_call("add_episode", episode, key, fitness)
         self.episodes += 1
         self.env_steps += steps
+        if isinstance(added, tuple):  # (fitness, steps) of the episode first added under `key`
+            return float(added[0]), int(added[1])
         return fitness, steps
 
     @_busy
@@ -156,18 +177,25 @@ class Individual:
             seed = int(self.rng.integers(0, 2**63 - 1))
             batches = self._buffer_call("sample_many", k, self.cfg.td3.batch_size, seed)
             done += self.learner.updates(batches)
+            # One check per chunk (the update loop itself never syncs with the host): the
+            # mean critic loss (Q against its target) and the actor loss (-Q) carry any
+            # NaN/inf of the chunk; the weights catch an overflow the losses round away.
+            for name, v in self.learner.last_losses.items():
+                self._check_finite(name, v)
+            self._check_finite("actor weights", self.learner.get_actor_flat())
         self.updates_done += done
         return done
 
     @_busy
-    def run_slot(self, train_updates: bool, learning_starts: int, t_before: int) -> dict:
+    def run_slot(self, train_updates: bool, learning_starts: int, t_before: int, key: Any = None) -> dict:
         """Evaluate, then train on the same number of steps if asked and learning has
         started (one remote call per slot in the parallel schedule).
 
         ``t_before`` is the run's step count known when the slot was launched; learning
         has started when the buffer reports at least ``learning_starts`` transitions.
+        ``key``: as for :meth:`evaluate`.
         """
-        fitness, steps = self.evaluate(random_actions=t_before < self.cfg.td3.random_steps)
+        fitness, steps = self.evaluate(random_actions=t_before < self.cfg.td3.random_steps, key=key)
         updates = 0
         if train_updates:
             size = self.buffer_size()
@@ -189,18 +217,27 @@ class Individual:
             obs, _ = self.test_env.reset()
             total, done = 0.0, False
             while not done:
-                obs, r, terminated, truncated, _ = self.test_env.step(self.learner.act(obs))
+                a = self.learner.act(obs)
+                if not np.all(np.isfinite(a)):
+                    raise NonFiniteError(self.index, "action (test)")
+                obs, r, terminated, truncated, _ = self.test_env.step(a)
                 total += float(r)
                 done = terminated or truncated
+            self._check_finite("test return", total)
             out.append(total)
         return out
 
     # ----------------------------------------------------------------- weights
 
     def get_actor(self) -> np.ndarray:
-        return self.learner.get_actor_flat()
+        """The actor as a flat vector; refused if it is not finite (PSO and the stage-2
+        copy must never spread non-finite weights)."""
+        flat = self.learner.get_actor_flat()
+        self._check_finite("actor weights", flat)
+        return flat
 
     def set_actor(self, flat: np.ndarray) -> None:
+        self._check_finite("actor weights received", flat)
         self.learner.set_actor_flat(flat)
 
     def release_critic(self) -> None:

@@ -27,6 +27,11 @@ from .config import RunConfig, to_dict
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
 
 
+def _num(x: Any) -> float:
+    """A logged number as a float, null as NaN."""
+    return float("nan") if x is None else float(x)
+
+
 def _clean(x: Any) -> Any:
     if isinstance(x, float) and (math.isinf(x) or math.isnan(x)):
         return None
@@ -142,8 +147,10 @@ def test_rows(events: Iterable[dict]) -> list[dict]:
                 "t": int(e.get("tested_at_t", e["t"])),
                 "stage": int(e["stage"]),
                 "individual": int(e["individual"]),
-                "return_mean": float(e["return_mean"]),
-                "return_std": float(np.std(e["returns"])),
+                # A non-finite return is logged as null: it reads back as NaN, and every
+                # reader (summary, plots, report) skips it rather than failing.
+                "return_mean": _num(e.get("return_mean")),
+                "return_std": float(np.std([_num(x) for x in e.get("returns") or [None]])),
                 "wall_time": float(e.get("wall_time", float("nan"))),
             })
     return rows
@@ -202,8 +209,8 @@ def plot_learning_curve(run_dir: str | Path, events: list[dict], title: str) -> 
 
 def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
     rows = test_rows(events)
-    final = rows[-1]["return_mean"] if rows else None
-    best = max((r["return_mean"] for r in rows), default=None)
+    final = _clean(rows[-1]["return_mean"]) if rows else None
+    best = max((r["return_mean"] for r in rows if math.isfinite(r["return_mean"])), default=None)
     t = max((e.get("t", 0) for e in events), default=0)
     return {
         "env": cfg.env,
@@ -233,9 +240,18 @@ def summary_line(s: dict, run_dir: str | Path) -> str:
 
 
 def write_summary(run_dir: str | Path, summary: dict) -> Path:
+    """``summary.json``, strict JSON (a NaN or inf is written as null)."""
     path = Path(run_dir) / "summary.json"
-    path.write_text(json.dumps(summary, indent=2))
+    path.write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False))
     return path
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return _clean(x)
 
 
 def finish_run(run_dir: str | Path, cfg: RunConfig, events: list[dict], wall_s: float,

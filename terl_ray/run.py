@@ -108,6 +108,17 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     return cfg
 
 
+def _stopped_on_error(run_dir: Path) -> bool:
+    """The run's summary says it stopped on an error: it may continue from its last
+    (good) checkpoint, e.g. after a fix."""
+    import json
+
+    try:
+        return bool(json.loads((run_dir / "summary.json").read_text()).get("stopped"))
+    except (OSError, ValueError):
+        return False
+
+
 def default_out(cfg: RunConfig) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{cfg.env}-{cfg.algo}-s{cfg.seed}-{stamp}"
@@ -137,7 +148,7 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
         ckpts = list_checkpoints(run_dir)
         if not ckpts:
             raise ConfigError(f"--resume {str(run_dir)!r}: no checkpoint in {run_dir}/checkpoints; start a fresh run")
-        if (run_dir / "summary.json").exists():
+        if (run_dir / "summary.json").exists() and not _stopped_on_error(run_dir):
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
         ckpt = ckpts[-1]
         cfg = checkpoint_config(ckpt)
@@ -206,6 +217,8 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     if prep.resume_from is not None:
         moved = truncate_events(events_path, prep.kept_events)
         remove_partial_checkpoints(run_dir)
+        if (run_dir / "summary.json").exists():  # it stopped on an error: keep that summary aside
+            os.replace(run_dir / "summary.json", run_dir / f"summary.stopped.{int(time.time())}.json")
         print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside)", flush=True)
     else:
         write_config(run_dir, cfg)
@@ -219,7 +232,7 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
 
         bar = tqdm(total=cfg.total_steps, initial=min(state["t"], cfg.total_steps), unit="step",
                    dynamic_ncols=True, desc=f"{cfg.algo} {cfg.env}")
-    best_test = max((e["return_mean"] for e in events if e.get("kind") == "test"), default=None)
+    best_test = best_test_return(events)
     stopped = False
     iterations = 0
 
@@ -240,7 +253,7 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
             events.extend(new)
             if any(e["kind"] == "test" for e in new):
                 write_tests_csv(run_dir, events)
-                best_test = max((e["return_mean"] for e in events if e.get("kind") == "test"), default=None)
+                best_test = best_test_return(events)
             if on_events is not None:
                 on_events(new, run_dir)
             state = ray.get(coord.progress.remote())
@@ -279,7 +292,28 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     if stopped:
         return None
     wall = events[-1].get("wall_time", time.perf_counter() - t_start) if events else 0.0
-    return finish_run(run_dir, cfg, events, wall, perf={k: v for k, v in perf.items() if k != "individuals"})
+    extra: dict[str, Any] = {}
+    if state.get("stopped"):
+        # Stopped on an error (a non-finite number, a lost buffer): no checkpoint was taken
+        # after it, so the last one holds the last good state.
+        from .coordinator import list_checkpoints
+
+        ckpts = list_checkpoints(run_dir)
+        last = f"{ckpts[-1].name} is intact" if ckpts else "none was written yet"
+        print(f"error: the run stopped: {state['stopped']}; its last checkpoint ({last}): after a fix, "
+              f"continue with python -m terl_ray.run --resume {run_dir}", file=sys.stderr, flush=True)
+        extra["stopped"] = state["stopped"]
+    return finish_run(run_dir, cfg, events, wall, perf={k: v for k, v in perf.items() if k != "individuals"},
+                      **extra)
+
+
+def best_test_return(events: list[dict]) -> float | None:
+    """The highest finite test return_mean of a log (None if there is none)."""
+    import math
+
+    vals = [e.get("return_mean") for e in events if e.get("kind") == "test"]
+    vals = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
+    return max(vals, default=None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -298,7 +332,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 3
     summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty())
-    return 0 if summary is not None else 130
+    if summary is None:
+        return 130
+    return 1 if summary.get("stopped") else 0
 
 
 if __name__ == "__main__":

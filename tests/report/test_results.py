@@ -174,3 +174,42 @@ def test_tune_checkpoint_copies_are_not_runs(runset, tmp_path):
     for name in ("config.yaml", "tests.csv", "events.jsonl"):
         shutil.copy(runset.cli_run / name, trial / name)
     assert results.find_run_dirs(tmp_path / "exp") == [trial.resolve()]
+
+
+def test_a_nan_test_return_breaks_no_reader(runset, tmp_path):
+    """A test whose return was non-finite (logged as null): tests.csv, the summary (strict
+    JSON), the learning curve, the results table, the report and the driver's best-test
+    count all read it; the finite tests around it are what they report."""
+    import json
+    import shutil
+
+    from terl_ray.outputs import EventLog, plot_learning_curve, read_events, summarise, write_summary, write_tests_csv
+    from terl_ray.report import build
+    from terl_ray.run import best_test_return
+    from terl_ray.config import load_yaml, run_config
+
+    run = tmp_path / "nan-run"
+    shutil.copytree(runset.td3[0], run)
+    events = read_events(run / "events.jsonl")
+    k = max(i for i, e in enumerate(events) if e["kind"] == "test" and not e.get("final"))
+    events[k] = dict(events[k], return_mean=float("nan"), returns=[float("nan"), 1.0])
+    (run / "events.jsonl").unlink()
+    log = EventLog(run / "events.jsonl")
+    for e in events:
+        log(e)
+    log.close()
+    back = read_events(run / "events.jsonl")
+    assert back[k]["return_mean"] is None  # plain JSON: NaN written as null
+    write_tests_csv(run, back)
+    tests = pd.read_csv(run / "tests.csv")
+    assert tests["return_mean"].isna().sum() == 1
+    cfg = run_config(load_yaml(run / "config.yaml"))
+    summary = summarise(cfg, back, 10.0)
+    write_summary(run, summary)
+    json.loads((run / "summary.json").read_text())  # strict JSON
+    finite = [e["return_mean"] for e in back if e["kind"] == "test" and e["return_mean"] is not None]
+    assert summary["best_return"] == max(finite) == best_test_return(back)
+    assert plot_learning_curve(run, back, "nan").is_file()
+    rep = build(run)
+    assert len(rep.table) == 1 and rep.figures.get("fig3") is not None
+    assert rep.df["return_mean"].isna().sum() == 1
