@@ -54,14 +54,26 @@ class BufferClient:
 IndividualActor = ray.remote(max_restarts=0, max_task_retries=0)(Individual)
 
 
-def individual_cpus(cfg: RunConfig) -> float:
+#: CPUs the auto share gives a population of one (the TD3 baseline), which trains all
+#: the time: its updates use them as torch threads (more than 4 stops paying off).
+SOLE_TRAINER_MAX_CPUS = 4.0
+
+
+def individual_cpus(cfg: RunConfig, in_placement_group: bool = False) -> float:
     """CPUs per individual: the configured value, or cluster CPUs / n capped at 1, so a
-    population larger than the CPU count still fits (actors then share cores)."""
+    population larger than the CPU count still fits (actors then share cores).
+
+    A population of one (``--algo td3``) is capped at :data:`SOLE_TRAINER_MAX_CPUS`
+    instead, so the lone learner trains on the cores it holds, except inside a placement
+    group (a Tune trial), whose bundles give each individual one CPU: grids run more
+    trials side by side instead.
+    """
     if cfg.resources.cpus_per_individual is not None:
         return float(cfg.resources.cpus_per_individual)
     total = float(ray.cluster_resources().get("CPU", 1.0))
     share = max(0.0, total - cfg.resources.cpus_buffer) / cfg.terl.pop_size
-    return float(min(1.0, max(0.01, round(share - 1e-3, 3))))
+    cap = SOLE_TRAINER_MAX_CPUS if cfg.terl.pop_size == 1 and not in_placement_group else 1.0
+    return float(min(cap, max(0.01, round(share - 1e-3, 3))))
 
 
 class _Call:
@@ -107,7 +119,7 @@ class RayPopulation:
         self.cfg = cfg
         self.n = cfg.terl.pop_size
         self.buffer = buffer
-        self.cpus = individual_cpus(cfg)
+        self.cpus = individual_cpus(cfg, in_placement_group=scheduling is not None)
         self.gpus = float(cfg.resources.gpus_per_individual)
         self.scheduling = scheduling if scheduling is not None else (
             "SPREAD" if cfg.resources.placement == "SPREAD" else "DEFAULT"

@@ -245,6 +245,10 @@ class Coordinator:
     def _iteration(self, ev: list[Event]) -> None:
         self._emit_pending(ev)
         self._flush_restores(ev)
+        if self.pop.n == 1 and self.b_threads is None:
+            # One individual (the TD3 baseline) is the only one that ever trains: it takes
+            # the CPUs it holds from the start, as b does in stage 2.
+            self.b_threads = self.pop.give_cpus_to(0)
         rec = self.ctrl.begin_iteration()
         entered = rec.pop("entered_stage2")
         if entered:

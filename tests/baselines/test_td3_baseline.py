@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 
 import pytest
@@ -102,6 +103,12 @@ def test_td3_cli_runs_on_ray_and_writes_the_shared_format(ray_session, tmp_path)
     out = tmp_path / "run-cli"
     assert run.main(["--algo", "td3", *_flags(TINY), "--out", str(out)]) == 0
     tests = assert_shared_format(out, "td3", "Pendulum-v1", 1, 1200, 2)
+    # The lone learner holds the session's 2 CPUs (auto share) and trains on both.
+    assert json.loads((out / "summary.json").read_text())["perf"]["stage2_threads"] == 2
+    one = tmp_path / "run-cli-1cpu"
+    assert run.main(["--algo", "td3", *_flags(TINY), "--set", "resources.cpus_per_individual=1",
+                     "--out", str(one)]) == 0
+    assert json.loads((one / "summary.json").read_text())["perf"]["stage2_threads"] == 1
     events = read_events(out / "events.jsonl")
     assert yaml.safe_load((out / "config.yaml").read_text())["terl"]["pop_size"] == 1
     assert not [e for e in events if e["kind"] == "pso"]
