@@ -29,8 +29,15 @@ floor. Hence:
   the kernel, on the critic) is skipped while the state stays a ``torch.optim.Adam``
   state (checkpoints unchanged; on CPU fused Adam is ~2.3x faster than foreach); both
   polyak steps are one ``torch._foreach_lerp_``;
-- ``updates(k)`` takes all k batches at once and never syncs with the host inside the
-  loop (the losses are read once, at the end).
+- ``updates(k)`` takes all k batches at once (one transfer to the device per call, i.e.
+  per ``td3.sample_chunk``) and never syncs with the host inside the loop (the losses are
+  read once, at the end).
+
+The same code runs on CUDA (``td3.device: cuda``): every op above has a CUDA kernel
+(``torch._fused_adam_`` included) and nothing in the loop reads a tensor on the host or
+branches on a tensor's value. ``td3.cuda_graphs = true`` adds CUDA graphs on top (see
+:meth:`TD3Learner._capture`): each update is then one graph replay instead of ~70 kernel
+launches from Python, which is what an update at batch 256 costs on a GPU in eager mode.
 
 ``td3.precision = 'bf16'`` runs the matrix products of the update (forward and backward)
 under ``torch.autocast(dtype=torch.bfloat16)``, with float32 master weights, gradients
@@ -49,13 +56,14 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
-from .config import TD3Config
+if TYPE_CHECKING:  # annotations only: this module needs torch and numpy, nothing else
+    from .config import TD3Config
 
 # ReLU backward in place: g <- g where h > 0 else 0 (h is the ReLU's output).
 _relu_bw_ = torch.ops.aten.threshold_backward.grad_input
@@ -145,11 +153,13 @@ class TwinCritic(nn.Module):
         return h
 
 
-def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
+def _adam(params, lr: float, device: torch.device, capturable: bool = False) -> torch.optim.Adam:
+    # capturable=True (CUDA graphs) makes the optimiser's own step() safe to capture too;
+    # the fused kernel the learner calls reads the step counts on the device either way.
     try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
+        return torch.optim.Adam(params, lr=lr, fused=True, capturable=capturable)
     except (RuntimeError, TypeError):  # pragma: no cover - old torch / unsupported device
-        return torch.optim.Adam(params, lr=lr, foreach=True)
+        return torch.optim.Adam(params, lr=lr, foreach=True, capturable=capturable)
 
 
 class _AdamKernel:
@@ -160,6 +170,9 @@ class _AdamKernel:
     bookkeeping. The state is created the way Adam creates it on its first step, so
     ``opt.state_dict()`` is the same as after ``opt.step()``. Optimisers that are not
     fused, or with options the kernel call does not pass, go through ``opt.step()``.
+    ``capturable`` is not such an option: torch's own fused path ignores it (it only
+    changes the foreach and for-loop implementations, which otherwise read the step on
+    the host), so a fused kernel call is graph-safe as it stands.
     """
 
     def __init__(self, opt: torch.optim.Adam):
@@ -167,7 +180,7 @@ class _AdamKernel:
         (group,) = opt.param_groups
         self.params = list(group["params"])
         self.direct = bool(group.get("fused")) and not (
-            group["amsgrad"] or group["maximize"] or group.get("capturable") or group.get("differentiable")
+            group["amsgrad"] or group["maximize"] or group.get("differentiable")
             or group.get("decoupled_weight_decay") or torch.is_tensor(group["lr"])
         )
         if not self.direct:
@@ -308,15 +321,53 @@ def _actor_grads(actor, actor_w, q1, q1_wt, q1_wa_t, obs, dq, scale, bias):
     return grads, qsum
 
 
+class _Static:
+    """The static inputs of the graphed update at one batch size ``n``.
+
+    ``flat`` is the buffer each update's batch is copied into (one copy per update, from
+    a chunk laid out the same way by :meth:`rows`); its segments are x = [obs, act], obs,
+    next_obs, rew and gamma (1 - term), each contiguous and starting on a 512-byte
+    boundary, so a graphed update sees the shapes and strides an eager one sees. ``eps``
+    receives the target policy noise of each update.
+    """
+
+    _ALIGN = 128  # float32 elements: 512 bytes, the CUDA caching allocator's alignment
+
+    def __init__(self, n: int, obs_dim: int, act_dim: int, device: torch.device):
+        self.segs: list[tuple[int, int, tuple[int, int]]] = []
+        off = 0
+        for shape in ((n, obs_dim + act_dim), (n, obs_dim), (n, obs_dim), (n, 1), (n, 1)):
+            size = shape[0] * shape[1]
+            self.segs.append((off, size, shape))
+            off += -(-size // self._ALIGN) * self._ALIGN
+        self.size = off
+        self.flat = torch.zeros(off, device=device)
+        self.x, self.obs, self.next_obs, self.rew, self.nd = (v[0] for v in self.rows(self.flat.view(1, -1)))
+        self.eps = torch.zeros((n, act_dim), device=device)
+
+    def rows(self, t: torch.Tensor) -> list[torch.Tensor]:
+        """Views of ``t`` (m, size) per segment, each shaped (m, *segment shape)."""
+        return [t[:, off:off + size].view(t.shape[0], *shape) for off, size, shape in self.segs]
+
+
+_WARMUP = 3  # eager runs of a graphed step before its capture (PyTorch's docs use 3)
+
+
 class TD3Learner:
     """A complete TD3 agent: actor, twin critics, their targets and optimisers.
 
     Args:
         obs_dim, act_dim: space sizes.
         act_low, act_high: the action box (per dimension).
-        cfg: :class:`~terl_ray.config.TD3Config`.
+        cfg: :class:`~terl_ray.config.TD3Config`, or any object with its fields (this
+            module does not import ``terl_ray.config``, so it runs with torch and numpy
+            alone).
         seed: seeds the network initialisation and this learner's own noise generator;
             the global torch RNG is left as it was.
+
+    Raises:
+        ValueError: an unknown ``precision``, or ``cuda_graphs`` on a device that is not
+            CUDA.
     """
 
     def __init__(
@@ -330,6 +381,16 @@ class TD3Learner:
     ):
         self.cfg = cfg
         self.device = resolve_device(cfg.device)
+        if cfg.precision not in ("float32", "bf16"):
+            raise ValueError(f"td3.precision = {cfg.precision!r}: use 'float32' or 'bf16'")
+        self._bf16 = cfg.precision == "bf16"
+        # getattr: a config pickled before the field existed has no cuda_graphs (= off).
+        self._use_graphs = bool(getattr(cfg, "cuda_graphs", False))
+        if self._use_graphs and self.device.type != "cuda":
+            raise ValueError(
+                f"td3.cuda_graphs = True needs a CUDA device, but td3.device = {cfg.device!r} is "
+                f"{self.device.type}: set td3.device: cuda (a machine with an NVIDIA GPU) or td3.cuda_graphs: false"
+            )
         low = np.asarray(act_low, np.float32)
         high = np.asarray(act_high, np.float32)
         scale, bias = (high - low) / 2.0, (high + low) / 2.0
@@ -342,8 +403,9 @@ class TD3Learner:
         self.critic.to(self.device)
         self.actor_target = _clone(self.actor)
         self.critic_target: TwinCritic | None = _clone(self.critic)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr, self.device)
-        self.critic_opt: torch.optim.Adam | None = _adam(self.critic.parameters(), cfg.critic_lr, self.device)
+        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr, self.device, self._use_graphs)
+        self.critic_opt: torch.optim.Adam | None = _adam(self.critic.parameters(), cfg.critic_lr, self.device,
+                                                         self._use_graphs)
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(int(seed) + 1)
         self._low = torch.as_tensor(low, device=self.device)
@@ -354,14 +416,20 @@ class TD3Learner:
         self.total_it = 0
         self.last_losses: dict[str, float] = {}
         self._dq: dict[int, torch.Tensor] = {}
-        if cfg.precision not in ("float32", "bf16"):
-            raise ValueError(f"td3.precision = {cfg.precision!r}: use 'float32' or 'bf16'")
-        self._bf16 = cfg.precision == "bf16"
+        # CUDA graphs: static inputs per batch size, graphs per (batch size, actor step?),
+        # the stream they are warmed up and captured on, and the loss sums they add into.
+        self._static: dict[int, _Static] = {}
+        self._graphs: dict[tuple[int, bool], torch.cuda.CUDAGraph] = {}
+        self._graph_stream = None
+        self._acc = torch.zeros(2, device=self.device) if self._use_graphs else None
         self._bind()
 
     def _bind(self) -> None:
         """Plain-tensor aliases of the parameters and the optimisers' state (rebuilt after
         a load or a release; parameters are only ever updated in place)."""
+        # A graph replays its kernels on the tensors bound when it was captured: any
+        # rebinding (new Adam state after a load, a released critic) means recapturing.
+        self._graphs = {}
         lin = [m for m in self.actor.net if isinstance(m, nn.Linear)]
         tlin = [m for m in self.actor_target.net if isinstance(m, nn.Linear)]
         self._a = [(m.weight.detach().t(), m.bias.detach()) for m in lin]
@@ -382,6 +450,11 @@ class TD3Learner:
         # Polyak: critic and actor targets in one foreach kernel.
         self._tgt = [p.detach() for p in (*self.critic_target.parameters(), *self.actor_target.parameters())]
         self._src = [p.detach() for p in (*self.critic.parameters(), *self.actor.parameters())]
+        if self._use_graphs and not (self._actor_adam.direct and self._critic_adam.direct):
+            # The graphed step snapshots and restores the Adam state it knows around its
+            # warm-up; Optimizer.step() would create state of its own there.
+            raise RuntimeError("td3.cuda_graphs needs torch's fused Adam (torch >= 2.3 on CUDA); "
+                               "set td3.cuda_graphs: false")
 
     # ----------------------------------------------------------------- acting
 
@@ -409,12 +482,24 @@ class TD3Learner:
         t = torch.from_numpy(v) if v.flags.writeable and v.flags.c_contiguous else torch.tensor(v)
         return t.to(self.device)
 
+    def _amp(self):
+        if not self._bf16:
+            return contextlib.nullcontext()
+        # cache_enabled=False: autocast's cache of cast weights must be off under graph
+        # capture (it only ever holds leaf tensors that require grad, none here, so the
+        # eager path loses nothing).
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, cache_enabled=False)
+
+    def _f32(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
+        return [g.float() for g in grads] if self._bf16 else grads
+
     def updates(self, batches: dict[str, np.ndarray]) -> int:
         """One TD3 update per batch: arrays shaped (k, B, dim). Returns k.
 
         Each update is one critic step; every ``policy_delay``-th (counted over the
         learner's whole life, as in sfujim/TD3) also an actor step and a polyak step of
-        both targets.
+        both targets. The k batches go to the device together, and the host waits for
+        the device once, to read the losses at the end.
         """
         if self.critic is None:
             raise RuntimeError("this learner released its critic (stage 2, not the best individual)")
@@ -422,38 +507,138 @@ class TD3Learner:
         k = tb["rew"].shape[0]
         if not k:
             return 0
-        cfg = self.cfg
-        critic_sq, actor_qs = [], []
-        amp = torch.autocast(self.device.type, dtype=torch.bfloat16) if self._bf16 else contextlib.nullcontext()
-        f32 = (lambda gs: [g.float() for g in gs]) if self._bf16 else (lambda gs: gs)
-        with torch.no_grad(), amp:
+        with torch.no_grad():
             # Terms that only depend on the batches, for all k at once.
             x = torch.cat([tb["obs"], tb["act"]], dim=-1)
-            nd = torch.rsub(tb["term"], 1.0).mul_(cfg.discount)  # spec: only `terminated` stops bootstrapping
-            n = x.shape[1]
-            dq = self._dq.get(n)
-            if dq is None:
-                dq = self._dq[n] = torch.full((n, 1), -1.0 / n, device=self.device)
-            for xj, obs, rew, ndj, next_obs in zip(
-                x.unbind(0), tb["obs"].unbind(0), tb["rew"].unbind(0), nd.unbind(0), tb["next_obs"].unbind(0)
-            ):
+            nd = torch.rsub(tb["term"], 1.0).mul_(self.cfg.discount)  # spec: only `terminated` stops bootstrapping
+        n = x.shape[1]
+        dq = self._dq.get(n)
+        if dq is None:
+            dq = self._dq[n] = torch.full((n, 1), -1.0 / n, device=self.device)
+        run = self._run_graphed if self._use_graphs else self._run_eager
+        sums, n_actor = run(x, tb["obs"], tb["next_obs"], tb["rew"], nd, dq)
+        sums = sums.tolist()  # the one host sync of the call
+        self.last_losses = {"critic_loss": sums[0] / (n * k)}
+        if n_actor:
+            self.last_losses["actor_loss"] = -sums[1] / (n * n_actor)
+        return k
+
+    def _step(self, x, obs, rew, nd, next_obs, eps, dq, actor_step: bool):
+        """One TD3 update on one batch, under no_grad and the precision's autocast: the
+        critic step and, if ``actor_step``, the actor step and the polyak step. Returns the
+        sum of squared TD errors and, after an actor step, sum_b Q1 (else None), as device
+        tensors."""
+        cfg = self.cfg
+        y = _target(self._at, self._ct, next_obs, rew, nd, eps, cfg.policy_noise, cfg.noise_clip,
+                    self._scale, self._bias, self._low, self._high)
+        grads, sq = _critic_grads(self._c, self._c_wt, x, y)
+        self._critic_adam.step(self._f32(grads))
+        if not actor_step:
+            return sq, None
+        grads, qsum = _actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
+                                   self._scale, self._bias)
+        self._actor_adam.step(self._f32(grads))
+        torch._foreach_lerp_(self._tgt, self._src, cfg.tau)
+        return sq, qsum
+
+    def _run_eager(self, x, obs, next_obs, rew, nd, dq):
+        """The k updates op by op. Returns (sums of the losses' terms on the device, number
+        of actor steps)."""
+        n = x.shape[1]
+        critic_sq, actor_qs = [], []
+        with torch.no_grad(), self._amp():
+            for xj, oj, rj, ndj, noj in zip(x.unbind(0), obs.unbind(0), rew.unbind(0), nd.unbind(0),
+                                            next_obs.unbind(0)):
                 self.total_it += 1
                 eps = torch.randn((n, self.act_dim), generator=self.gen, device=self.device)
-                y = _target(self._at, self._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
-                            self._scale, self._bias, self._low, self._high)
-                grads, sq = _critic_grads(self._c, self._c_wt, xj, y)
-                self._critic_adam.step(f32(grads))
+                sq, qsum = self._step(xj, oj, rj, ndj, noj, eps, dq, self.total_it % self.cfg.policy_delay == 0)
                 critic_sq.append(sq)
-                if self.total_it % cfg.policy_delay == 0:
-                    grads, qsum = _actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
-                                                self._scale, self._bias)
-                    self._actor_adam.step(f32(grads))
-                    torch._foreach_lerp_(self._tgt, self._src, cfg.tau)
+                if qsum is not None:
                     actor_qs.append(qsum)
-            self.last_losses = {"critic_loss": float(torch.stack(critic_sq).sum()) / (n * k)}
+            sums = [torch.stack(critic_sq).sum()]
             if actor_qs:
-                self.last_losses["actor_loss"] = -float(torch.stack(actor_qs).sum()) / (n * len(actor_qs))
-        return k
+                sums.append(torch.stack(actor_qs).sum())
+        return torch.stack(sums), len(actor_qs)
+
+    def _run_graphed(self, x, obs, next_obs, rew, nd, dq):
+        """The k updates as graph replays: per update, one copy of its batch into the
+        static inputs, its noise drawn into the static noise buffer, one replay.
+
+        The noise is drawn outside the graph, by the same ``normal_`` on the same
+        generator that the eager path's ``torch.randn`` runs: the learner's own generator
+        then never enters a graph (no graph-safe RNG state to register, nothing to redo
+        after ``load_state_dict`` restores it), and the graphed and eager paths consume
+        the same draws. It costs one small kernel launch per update.
+        """
+        k, n = x.shape[:2]
+        st = self._static.get(n)
+        if st is None:
+            st = self._static[n] = _Static(n, self.obs_dim, self.act_dim, self.device)
+        d = self.cfg.policy_delay
+        actor_steps = [(self.total_it + j) % d == 0 for j in range(1, k + 1)]
+        for a in sorted(set(actor_steps)):  # capture before the loop: capturing syncs
+            if (n, a) not in self._graphs:
+                self._graphs[(n, a)] = self._capture(st, dq, a)
+        with torch.no_grad():
+            chunk = torch.empty((k, st.size), device=self.device)  # padding left unset: never read
+            for view, src in zip(st.rows(chunk), (x, obs, next_obs, rew, nd)):
+                view.copy_(src)
+            self._acc.zero_()
+            for j, a in enumerate(actor_steps):
+                self.total_it += 1
+                st.flat.copy_(chunk[j])
+                st.eps.normal_(generator=self.gen)  # what torch.randn((n, act), generator) draws
+                self._graphs[(n, a)].replay()
+        n_actor = sum(actor_steps)
+        return (self._acc if n_actor else self._acc[:1]), n_actor
+
+    def _graph_state(self) -> list[torch.Tensor]:
+        """Every tensor a graphed step writes outside its own scratch memory."""
+        out = [*self._src, *self._tgt, self._acc]
+        for kern in (self._critic_adam, self._actor_adam):
+            out += [*kern.m, *kern.v, *kern.steps]
+        return out
+
+    def _graph_body(self, st: _Static, dq: torch.Tensor, actor_step: bool) -> None:
+        with torch.no_grad(), self._amp():
+            sq, qsum = self._step(st.x, st.obs, st.rew, st.nd, st.next_obs, st.eps, dq, actor_step)
+            self._acc[0].add_(sq)
+            if qsum is not None:
+                self._acc[1].add_(qsum)
+
+    def _capture(self, st: _Static, dq: torch.Tensor, actor_step: bool) -> torch.cuda.CUDAGraph:
+        """One update (critic step, plus actor and polyak steps if ``actor_step``) at
+        ``st``'s batch size as a CUDA graph, Adam and the targets included.
+
+        As PyTorch's CUDA-graph docs require, the step first runs eagerly a few times on
+        the side stream the capture then uses (so cuBLAS handles and workspaces for that
+        stream exist before capture and nothing lazy happens inside it). Those warm-up
+        steps write the weights, targets, Adam state and loss sums: all of it is copied
+        before and put back after, so capturing leaves the learner exactly as it was
+        (capture itself records kernels without running them). Everything the graph
+        reads or writes outside its private memory pool lives as long as the learner:
+        parameters, optimiser state, ``st``, ``dq`` and ``self._acc``; a graph never
+        outlives a :meth:`_bind`.
+        """
+        dev = self.device
+        if self._graph_stream is None:
+            self._graph_stream = torch.cuda.Stream(device=dev)
+        stream = self._graph_stream
+        live = self._graph_state()
+        with torch.no_grad():
+            saved = [t.clone() for t in live]
+            stream.wait_stream(torch.cuda.current_stream(dev))
+            with torch.cuda.stream(stream):
+                for _ in range(_WARMUP):
+                    self._graph_body(st, dq, actor_step)
+            torch.cuda.current_stream(dev).wait_stream(stream)
+            for t, s in zip(live, saved):
+                t.copy_(s)
+        del saved
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.device(dev), torch.cuda.graph(graph, stream=stream):
+            self._graph_body(st, dq, actor_step)
+        return graph
 
     # ----------------------------------------------------------------- weights
 
@@ -485,6 +670,7 @@ class TD3Learner:
         self.critic = self.critic_target = self.critic_opt = None
         self._c = self._c_wt = self._q1 = self._q1_wt = self._q1_wa_t = self._ct = None
         self._critic_adam = self._tgt = self._src = None
+        self._graphs = {}  # they update the critic: never replay them again
 
     # ----------------------------------------------------------------- checkpoints
 
@@ -513,7 +699,8 @@ class TD3Learner:
         self.actor_target.load_state_dict(s["actor_target"])
         self.actor_opt.load_state_dict(copy.deepcopy(s["actor_opt"]))
         self.total_it = int(s["total_it"])
-        self.gen.set_state(s["gen"])
+        # A generator state is a CPU ByteTensor; torch.load(map_location='cuda') moves it.
+        self.gen.set_state(s["gen"].cpu())
         if s["has_critic"]:
             if self.critic is None:
                 raise RuntimeError("cannot load a critic into a learner that released it")
@@ -522,7 +709,12 @@ class TD3Learner:
             self.critic_opt.load_state_dict(copy.deepcopy(s["critic_opt"]))
         else:
             self.release_critic()
-        self._bind()  # the optimisers now hold new state tensors
+        for opt in (self.actor_opt, self.critic_opt):
+            # Optimizer.load_state_dict takes the saver's options; capturable is this
+            # learner's (graphs or not), not part of the state.
+            for group in opt.param_groups if opt is not None else ():
+                group["capturable"] = self._use_graphs
+        self._bind()  # the optimisers now hold new state tensors (and graphs are recaptured)
 
 
 def _clone(module: nn.Module) -> nn.Module:
