@@ -63,6 +63,10 @@ class TD3Config:
     bfloat16; float32 master weights, gradients, Adam state and critic output layer, so Q
     and the TD error are float32): ~0.8x the float32 update time on a CPU with AMX, and it
     learned Pendulum-v1 as well as float32 (8 seeds, 10k steps)."""
+    cuda_graphs: bool = False
+    """CUDA only (td3.device 'cuda', 'cuda:N', or 'auto' on a GPU machine): run each update as
+    one CUDA-graph replay (captured once per batch size and step kind, Adam and targets
+    inside) instead of launching its kernels one by one; the same maths as eager."""
 
 
 @dataclass(frozen=True)
@@ -256,6 +260,14 @@ def validate(cfg: RunConfig) -> RunConfig:
         _fail("td3.torch_threads", t.torch_threads, "use at least 1 thread")
     if t.precision not in TD3_PRECISIONS:
         _fail("td3.precision", t.precision, f"choose one of {', '.join(map(repr, TD3_PRECISIONS))}")
+    if not isinstance(t.cuda_graphs, bool):
+        _fail("td3.cuda_graphs", t.cuda_graphs, "use true or false")
+    # 'auto' is resolved where the learner runs (a driver without a GPU may start workers
+    # with one): the learner refuses cuda_graphs there if 'auto' turns out to be the CPU.
+    if t.cuda_graphs and t.device == "cpu":
+        _fail("td3.cuda_graphs", t.cuda_graphs,
+              f"it needs td3.device: cuda (or cuda:N, or auto on a GPU machine), not {t.device!r}; "
+              "on the CPU set td3.cuda_graphs: false")
     if p.w < 0 or not math.isfinite(p.w):
         _fail("pso.w", p.w, "use a finite non-negative inertia weight (paper: 0)")
     for name in ("c1", "c2"):

@@ -62,6 +62,8 @@ def test_configs_are_frozen():
         ({"td3.policy_delay": 0}, "td3.policy_delay"),
         ({"td3.learning_starts": 2_000_000}, "td3.learning_starts"),
         ({"td3.device": "tpu"}, "td3.device"),
+        ({"td3.cuda_graphs": True}, "td3.cuda_graphs"),  # the default device is the CPU
+        ({"td3.cuda_graphs": "yes"}, "td3.cuda_graphs"),
         ({"pso.w": -1.0}, "pso.w"),
         ({"pso.c2": -1.0}, "pso.c2"),
         ({"pso.interval_stage2": 0}, "pso.interval_stage2"),
@@ -79,6 +81,18 @@ def test_validation_errors_name_the_field(override, field):
     msg = str(exc.value)
     assert msg.startswith(f"{field} = "), msg
     assert "invalid" in msg and ":" in msg  # "<field> = <value> is invalid: <fix>"
+
+
+def test_cuda_graphs_is_refused_on_the_cpu_in_one_line_naming_the_fix():
+    with pytest.raises(ConfigError) as exc:
+        run_config({"td3": {"cuda_graphs": True, "device": "cpu"}})
+    msg = str(exc.value)
+    assert "\n" not in msg and "td3.device: cuda" in msg and "td3.cuda_graphs: false" in msg, msg
+    # A CUDA device, or 'auto' (resolved where the learner runs), passes validation;
+    # the learner itself refuses 'auto' on a machine without CUDA (test_td3_gpu.py).
+    for device in ("cuda", "cuda:1", "auto"):
+        assert run_config({"td3": {"cuda_graphs": True, "device": device}}).td3.cuda_graphs is True
+    assert RunConfig().td3.cuda_graphs is False
 
 
 def test_validate_catches_a_bad_value_built_in_code():
