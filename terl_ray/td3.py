@@ -353,6 +353,15 @@ class _Static:
 _WARMUP = 3  # eager runs of a graphed step before its capture (PyTorch's docs use 3)
 
 
+def _record_graph(fn, stream) -> torch.cuda.CUDAGraph:
+    """Capture the CUDA work of ``fn()`` on ``stream`` into a graph (the one call to
+    CUDA's capture, kept apart so that tests can stand a fake in for it on a CPU)."""
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph, stream=stream):
+        fn()
+    return graph
+
+
 class TD3Learner:
     """A complete TD3 agent: actor, twin critics, their targets and optimisers.
 
@@ -635,10 +644,8 @@ class TD3Learner:
             for t, s in zip(live, saved):
                 t.copy_(s)
         del saved
-        graph = torch.cuda.CUDAGraph()
-        with torch.cuda.device(dev), torch.cuda.graph(graph, stream=stream):
-            self._graph_body(st, dq, actor_step)
-        return graph
+        with torch.cuda.device(dev):
+            return _record_graph(lambda: self._graph_body(st, dq, actor_step), stream)
 
     # ----------------------------------------------------------------- weights
 
