@@ -383,9 +383,11 @@ def all_state_tensors(lrn):
 
 
 def assert_learners_close(a: TD3Learner, b: TD3Learner, what: str, lr: float, updates: int,
-                          rtol: float = 1e-4, atol: float = 1e-6, max_flipped: int = 10) -> dict:
+                          rtol: float = 1e-4, atol: float = 1e-5, max_flipped: int = 10) -> dict:
     """Two learners that ran the same updates in float32 hold the same state within float32
-    rounding: every tensor within ``rtol`` (and ``atol`` times its scale), except at most
+    rounding: every tensor within ``rtol`` (and ``atol`` times its largest entry: a
+    gradient summed over a batch that cancels carries an absolute rounding error of ~16 u
+    of that scale when two kernels sum in different orders), except at most
     ``max_flipped`` weight or target entries where an ill-conditioned Adam step flipped
     (see the module docstring), each within 2 lr per update of the other. The counters,
     the noise generator (bit for bit: both consume the same draws) and the losses agree.
