@@ -36,8 +36,11 @@ floor. Hence:
 The same code runs on CUDA (``td3.device: cuda``): every op above has a CUDA kernel
 (``torch._fused_adam_`` included) and nothing in the loop reads a tensor on the host or
 branches on a tensor's value. ``td3.cuda_graphs = true`` adds CUDA graphs on top (see
-:meth:`TD3Learner._capture`): each update is then one graph replay instead of ~70 kernel
-launches from Python, which is what an update at batch 256 costs on a GPU in eager mode.
+:meth:`TD3Learner._capture`): each update is then one graph replay instead of the 64
+(critic step) or 103 (with the actor and polyak steps) torch ops issued from Python one
+by one (counted at Hopper sizes; some are views). At batch 256 on a GPU the launches,
+not the kernels, are expected to dominate an eager update (not measured yet:
+``benchmarks/gpu_check.py``).
 
 ``td3.precision = 'bf16'`` runs the matrix products of the update (forward and backward)
 under ``torch.autocast(dtype=torch.bfloat16)``, with float32 master weights, gradients
