@@ -47,8 +47,13 @@ def events(run):
     return [json.loads(x) for x in (run / "events.jsonl").read_text().splitlines() if x.strip()]
 
 
-def last_eval_t(evs):
-    return max((e["t"] for e in evs if e["kind"] == "evaluation"), default=0)
+def resumed_eval_t(evs):
+    """The last evaluation's t after the (last) `resumed` record, 0 before it."""
+    kinds = [e["kind"] for e in evs]
+    if "resumed" not in kinds:
+        return 0
+    k = len(kinds) - 1 - kinds[::-1].index("resumed")
+    return max((e["t"] for e in evs[k:] if e["kind"] == "evaluation"), default=0)
 
 
 def stop_and_resume(tmp, signum, nth):
@@ -69,7 +74,7 @@ def stop_and_resume(tmp, signum, nth):
     back_s = None
     while r.poll() is None:
         time.sleep(0.2)
-        if back_s is None and last_eval_t(events(run)) >= t_fail:
+        if back_s is None and (resumed_eval_t(events(run)) >= t_fail or t_ckpt >= t_fail):
             back_s = time.perf_counter() - t0
     return {"rc_stop": p.returncode, "t_fail": t_fail, "t_checkpoint": t_ckpt,
             "redone": max(0, t_fail - t_ckpt) if signum == signal.SIGKILL else 0,
@@ -86,7 +91,7 @@ def individual_lost(tmp):
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        cfg = run_config(CFG)
+        cfg = run_config(CFG, checkpoint_every=2400)  # the kill comes an iteration after it
         run = tmp / "run-kill-ind"
         run.mkdir()
         coord = start_coordinator(cfg, run)
