@@ -213,3 +213,24 @@ def test_a_nan_test_return_breaks_no_reader(runset, tmp_path):
     rep = build(run)
     assert len(rep.table) == 1 and rep.figures.get("fig3") is not None
     assert rep.df["return_mean"].isna().sum() == 1
+
+
+def test_result_folders_with_a_gzipped_log_read_like_run_folders(runset, tmp_path):
+    """Committed results keep config.yaml, tests.csv, summary.json and events.jsonl.gz
+    (no checkpoints): the loader and the report read them like the original run."""
+    import gzip
+
+    from terl_ray.report import build
+
+    rd = runset.terl[0]
+    kept = tmp_path / "results" / "Pendulum-v1" / "terl-s0"
+    kept.mkdir(parents=True)
+    for name in ("config.yaml", "tests.csv", "summary.json"):
+        shutil.copy(rd / name, kept / name)
+    with open(rd / "events.jsonl", "rb") as src, gzip.open(kept / "events.jsonl.gz", "wb") as dst:
+        dst.write(src.read())
+    assert stage2_start(kept) == stage2_start(rd) is not None
+    a, b = load_runs(rd), load_runs(kept)
+    cols = ["t", "stage", "return_mean", "stage2_t"]
+    pd.testing.assert_frame_equal(a[cols].reset_index(drop=True), b[cols].reset_index(drop=True))
+    assert len(build(tmp_path / "results").table) == 1
