@@ -23,7 +23,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from .buffer_actor import BufferActor
 from .config import RunConfig
-from .coordinator import Coordinator, Event
+from .coordinator import CoordinatorService
 from .envs import check_env
 from .individual import Individual
 from .procinfo import peak_rss_mib
@@ -315,15 +315,13 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 
 
 @ray.remote(max_restarts=0)
-class CoordinatorActor:
-    """Runs the core :class:`Coordinator` next to the buffer; returns events in chunks.
+class CoordinatorActor(CoordinatorService):
+    """The :class:`~terl_ray.coordinator.CoordinatorService` as a Ray actor, next to the
+    buffer; it creates the buffer actor and the :class:`RayPopulation`.
 
-    The coordinator writes ``events.jsonl`` itself, as each event is emitted, and syncs
-    it before every checkpoint: the log and the checkpoints come from one process, in
-    order, so whatever stops the driver (a signal in the middle of an iteration, SIGKILL,
-    a lost head), the last checkpoint counts only events that are in the log. The driver
-    asks for one iteration at a time (:meth:`run_iteration`), draws progress from the
-    events it gets back, and can stop cleanly between calls.
+    The driver asks for one iteration at a time (``run_iteration``), draws progress from
+    the events it gets back, and can stop cleanly between calls; this actor writes
+    ``events.jsonl``, the checkpoints and the policy files (see the base class).
 
     Args:
         sinks: more event subscribers, run in this actor (e.g. :mod:`terl_ray.faults`).
@@ -331,41 +329,15 @@ class CoordinatorActor:
 
     def __init__(self, cfg: RunConfig, run_dir: str, resume_from: str | None = None,
                  scheduling: Any | None = None, sinks: Sequence[Any] = ()):
-        from .outputs import EventLog
-
         spec = check_env(cfg.env)
-        self.cfg = cfg
-        self.run_dir = run_dir
         # The buffer lives on the coordinator's node: losing a worker cannot take it down.
         # (Inside a Tune trial, `scheduling` is the trial's placement group instead.)
         self.buffer = BufferActor.options(
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
-        self.pop = RayPopulation(cfg, self.buffer, scheduling=scheduling)
-        self.log = EventLog(Path(run_dir) / "events.jsonl")
-        self.coord = Coordinator(cfg, self.pop, sinks=[self.log, *sinks])
-        if resume_from is not None:
-            self.coord.load_checkpoint(resume_from)
+        super().__init__(cfg, RayPopulation(cfg, self.buffer, scheduling=scheduling), run_dir,
+                         resume_from=resume_from, sinks=sinks)
         self._t0 = time.perf_counter()
-
-    def run_iteration(self) -> list[Event]:
-        """One iteration, then a checkpoint if one is due; at the end, the final test
-        and the last checkpoint."""
-        ev: list[Event] = []
-        if not self.coord.done:
-            ev.extend(self.coord.run_iteration())
-            if self.coord.checkpoint_due() and not self.coord.done:
-                ev.extend(self.coord.checkpoint(self.run_dir))
-        if self.coord.done:
-            ev.extend(self.coord.finish())
-            ev.extend(self.coord.checkpoint(self.run_dir))
-        return ev
-
-    def checkpoint(self) -> list[Event]:
-        return self.coord.checkpoint(self.run_dir)
-
-    def progress(self) -> dict:
-        return self.coord.progress()
 
     def perf(self) -> dict:
         """Where the wall time went (see README, "Performance")."""
@@ -381,10 +353,6 @@ class CoordinatorActor:
 
     def individual_nodes(self) -> list[str]:
         return self.pop.nodes()
-
-    def close_log(self) -> None:
-        """Sync and close ``events.jsonl`` (the driver reads it next)."""
-        self.log.close()
 
     def shutdown(self) -> None:
         self.log.close()

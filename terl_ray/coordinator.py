@@ -137,6 +137,12 @@ class Coordinator:
         # Updates each individual made, and as of its restore point (for `restore` events).
         self.updates_by = [0] * cfg.terl.pop_size
         self.updates_at_restore_point = [0] * cfg.terl.pop_size
+        # The best test so far ({t, return_mean, individual}) and the tested actor's weights
+        # then (for policy_best.pt); best_version counts the new bests.
+        self.best_test: dict | None = None
+        self.last_test: dict | None = None  # the latest test, {t, return_mean, individual}
+        self.best_actor: np.ndarray | None = None
+        self.best_version = 0
 
     # ------------------------------------------------------------------ events
 
@@ -344,6 +350,13 @@ class Coordinator:
             rec["due_t"] = [int(x) for x in due]
         if final:
             rec["final"] = True
+        if self.best_test is None or rec["return_mean"] > self.best_test["return_mean"]:
+            # A new best test: keep the actor it tested (policy_best.pt). Fetched now, while
+            # b still holds those weights: one vector per new best, never per step.
+            self.best_actor = np.asarray(self._call(b, "get_actor"), np.float32)
+            self.best_test = {"t": int(rec["t"]), "return_mean": rec["return_mean"], "individual": b}
+            self.best_version += 1
+        self.last_test = {"t": int(rec["t"]), "return_mean": rec["return_mean"], "individual": b}
         self.num_tests += 1
         self.last_test_t = self.ctrl.t
         self.emit(rec, ev)
@@ -377,6 +390,8 @@ class Coordinator:
             "last_test_t": self.last_test_t,
             "next_checkpoint_t": self.next_checkpoint_t,
             "elapsed": self.wall_time(),
+            "best_test": self.best_test,
+            "last_test": self.last_test,
         }
 
     def save_checkpoint(self, run_dir: str | Path) -> Path:
@@ -400,6 +415,8 @@ class Coordinator:
         self._call("buffer", "save", str(tmp / "buffer.npz"))
         if self.velocities is not None:
             np.savez(tmp / "velocities.npz", *self.velocities)
+        if self.best_actor is not None:
+            np.save(tmp / "best_actor.npy", self.best_actor)
         while self.next_checkpoint_t is not None and self.next_checkpoint_t <= t:
             self.next_checkpoint_t += self.cfg.checkpoint_every
         st = self.state()
@@ -427,6 +444,14 @@ class Coordinator:
         self.next_checkpoint_t = st["next_checkpoint_t"]
         self.elapsed_before = st["elapsed"]
         self._t0 = time.perf_counter()
+        # Checkpoints written before the best test was kept have neither: the best then
+        # restarts from the first test after the resume.
+        self.best_test = st.get("best_test")
+        self.last_test = st.get("last_test")
+        best = ckpt / "best_actor.npy"
+        self.best_actor = np.load(best) if (self.best_test is not None and best.exists()) else None
+        if self.best_actor is None:
+            self.best_test = None
         vel = ckpt / "velocities.npz"
         if vel.exists():
             with np.load(vel) as z:
@@ -446,6 +471,130 @@ class Coordinator:
         c = self.ctrl
         return {"t": c.t, "stage": c.stage, "b": c.b, "e": c.e, "iteration": c.iteration,
                 "B": [_finite(x) for x in c.B], "done": c.done}
+
+
+class CoordinatorService:
+    """A run as its driver sees it: the coordinator, its event log, its checkpoints and
+    its policy files, behind a few coarse calls (:meth:`run_iteration`, :meth:`checkpoint`,
+    :meth:`progress`, :meth:`perf`, :meth:`close_log`).
+
+    The coordinator writes ``events.jsonl`` itself, as each event is emitted, and syncs
+    it before every checkpoint: the log and the checkpoints come from one process, in
+    order, so whatever stops the driver (a signal in the middle of an iteration, SIGKILL,
+    a lost head), the last checkpoint counts only events that are in the log. The same
+    process writes the policy files (:mod:`terl_ray.policy`): ``policy.pt`` (b's actor)
+    after every checkpoint, ``policy_best.pt`` after an iteration with a new best test.
+
+    The Ray service is :class:`terl_ray.actors.CoordinatorActor` (this class on a
+    :class:`~terl_ray.actors.RayPopulation`); ``terl_ray.train(local=True)`` uses it
+    directly on a :class:`LocalPopulation`.
+
+    Args:
+        cfg: validated run config.
+        population: the individuals and the buffer.
+        run_dir: the run folder.
+        resume_from: a checkpoint folder to continue from.
+        sinks: more event subscribers (e.g. :mod:`terl_ray.faults`).
+    """
+
+    def __init__(self, cfg: RunConfig, population: Population, run_dir: str | Path,
+                 resume_from: str | Path | None = None, sinks: Sequence[Any] = ()):
+        from .outputs import EventLog
+
+        self.cfg = cfg
+        self.run_dir = str(run_dir)
+        self.spec = check_env(cfg.env)
+        self.pop = population
+        self.log = EventLog(Path(run_dir) / "events.jsonl")
+        self.coord = Coordinator(cfg, population, sinks=[self.log, *sinks])
+        self._best_written = 0
+        if resume_from is not None:
+            self.coord.load_checkpoint(resume_from)
+            # The log is cut back to the checkpoint: so is the best policy (a best test
+            # after it was set aside with the events that recorded it).
+            self._write_best(force=True)
+
+    # ------------------------------------------------------------------ driver calls
+
+    def run_iteration(self) -> list[Event]:
+        """One iteration, then a checkpoint if one is due; at the end, the final test
+        and the last checkpoint."""
+        ev: list[Event] = []
+        if not self.coord.done:
+            ev.extend(self.coord.run_iteration())
+            self._write_best()
+            if self.coord.checkpoint_due() and not self.coord.done:
+                ev.extend(self.checkpoint())
+        if self.coord.done:
+            ev.extend(self.coord.finish())
+            self._write_best()
+            ev.extend(self.checkpoint())
+        return ev
+
+    def checkpoint(self) -> list[Event]:
+        """A checkpoint now (at the end of the current iteration), then ``policy.pt``."""
+        ev = self.coord.checkpoint(self.run_dir)
+        self._write_final()
+        return ev
+
+    def progress(self) -> dict:
+        return self.coord.progress()
+
+    def perf(self) -> dict:
+        """Where the wall time went (see README, "Performance"); ``individuals``: each
+        one's ``info()``."""
+        from .procinfo import peak_rss_mib
+
+        # pop.gather, not the coordinator's: this wait is no part of the run's timing.
+        infos = self.pop.gather([self.pop.submit(i, "info") for i in range(self.pop.n)])
+        # In one process there is no Ray share to measure, and one process holds it all.
+        return {"active_s": round(self.coord.timing["active_s"], 3), "stage2_threads": self.coord.b_threads,
+                "peak_rss_mib": {"process": peak_rss_mib()}, "individuals": infos, "restores": 0}
+
+    def close_log(self) -> None:
+        """Sync and close ``events.jsonl`` (the driver reads it next)."""
+        self.log.close()
+
+    # ------------------------------------------------------------------ policy files
+
+    def _policy(self, flat: np.ndarray, **meta: Any) -> dict:
+        from .policy import policy_record
+
+        s = self.spec
+        return policy_record(flat, s.env_id, s.obs_dim, s.act_dim, self.cfg.td3.hidden_sizes, s.act_low,
+                             s.act_high, algo=self.cfg.algo, seed=int(self.cfg.seed), **meta)
+
+    def _write_final(self) -> None:
+        """``policy.pt``: b's actor now, and the test it last had (if any)."""
+        from .policy import POLICY_FILES, write_policy
+
+        c = self.coord
+        b = c.ctrl.b
+        flat = c._call(b, "get_actor")
+        meta: dict[str, Any] = {"which": "final", "t": int(c.ctrl.t), "individual": int(b)}
+        lt = c.last_test
+        if lt is not None and lt["t"] == c.ctrl.t and lt["individual"] == b:
+            # Nothing trained since that test (the final test at the end of a run): its
+            # return is this actor's.
+            meta["return_mean"] = float(lt["return_mean"])
+        write_policy(Path(self.run_dir) / POLICY_FILES["final"], self._policy(flat, **meta))
+
+    def _write_best(self, force: bool = False) -> None:
+        """``policy_best.pt`` after a new best test (or, with ``force``, whatever the
+        coordinator holds: none removes a stale file)."""
+        from .policy import POLICY_FILES, write_policy
+
+        c = self.coord
+        if not force and c.best_version == self._best_written:
+            return
+        self._best_written = c.best_version
+        path = Path(self.run_dir) / POLICY_FILES["best"]
+        if c.best_actor is None:
+            path.unlink(missing_ok=True)
+            return
+        bt = c.best_test
+        write_policy(path, self._policy(c.best_actor, which="best", t=int(bt["t"]),
+                                        individual=int(bt["individual"]), return_mean=float(bt["return_mean"])))
 
 
 def list_checkpoints(run_dir: str | Path) -> list[Path]:

@@ -53,11 +53,11 @@ class EnvSpec:
         return (np.asarray(self.act_high) + np.asarray(self.act_low)) / 2.0
 
 
-def _make_raw(env_id: str) -> gym.Env:
+def _make_raw(env_id: str, **kwargs) -> gym.Env:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return gym.make(env_id)
+            return gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as exc:  # pragma: no cover - depends on install
         raise ConfigError(f"environment {env_id!r} needs a missing package: {exc}") from exc
     except gym.error.Error as exc:  # NameNotFound, VersionNotFound, DeprecatedEnv, ...
@@ -102,14 +102,16 @@ def check_env(env_id: str) -> EnvSpec:
         env.close()
 
 
-def make_env(env_id: str, seed: int) -> gym.Env:
+def make_env(env_id: str, seed: int, render_mode: str | None = None) -> gym.Env:
     """A checked environment whose RNG is seeded once with ``seed``.
 
     Later resets pass no seed, so the episode stream continues from the env's own
     generator (whose state the checkpoints save, see :func:`env_rng_state`).
+    ``render_mode`` (e.g. ``"rgb_array"``, for ``python -m terl_ray.play --video``)
+    changes what ``render()`` gives, never the episodes.
     """
     check_env(env_id)
-    env = _make_raw(env_id)
+    env = _make_raw(env_id, **({"render_mode": render_mode} if render_mode else {}))
     env.reset(seed=int(seed))
     env.action_space.seed(int(seed))
     return env

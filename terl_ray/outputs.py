@@ -8,6 +8,9 @@ through these functions, so every run folder has the same layout:
     tests.csv            t, stage, individual, return_mean, return_std, wall_time
     learning_curve.png   test return against environment steps
     summary.json         final numbers; written when the run completes
+    policy.pt            b's actor as of the last checkpoint (the final one at the end)
+    policy_best.pt       b's actor at the test with the highest return_mean
+    tb/                  TensorBoard event files (the metric tags of Tune trials)
     checkpoints/step_*/  the whole run state, for --resume
 """
 
@@ -149,6 +152,143 @@ def test_rows(events: Iterable[dict]) -> list[dict]:
     return rows
 
 
+def test_metrics(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
+    """The namespaced metrics of one ``test`` record: what Tune trials report, what the
+    run folder's TensorBoard files hold and what ``terl_ray.train(progress=...)`` gets.
+
+    Args:
+        e: the test record.
+        events_so_far: the run's events up to (at least) ``e``; ``pso/updates`` counts
+            the ``pso`` records among them.
+
+    Returns:
+        ``{"t": steps, "test/return_mean": ..., "controller/stage": ..., ...}``.
+    """
+    wall = max(float(e.get("wall_time", 0.0)), 1e-9)
+    pso = sum(1 for x in events_so_far if x.get("kind") == "pso")
+    return {
+        "t": int(e["t"]),
+        "test/return_mean": float(e["return_mean"]),
+        "test/return_max": float(max(e["returns"])),
+        "test/return_min": float(min(e["returns"])),
+        "controller/stage": int(e["stage"]),
+        "controller/best_individual": int(e["individual"]),
+        "pso/updates": pso,
+        "perf/env_steps_per_s": float(e["t"]) / wall,
+    }
+
+
+#: Subfolder of a run folder that holds its TensorBoard event files. A folder of its own:
+#: a Tune trial folder also holds Tune's event files, and the purge marker a resumed run
+#: writes (see :class:`TensorBoardLog`) must only ever hide this run's own records.
+TENSORBOARD_DIR = "tb"
+
+
+class TensorBoardLog:
+    """The run's metrics as TensorBoard scalars, written by the driver as events arrive.
+
+    One scalar per :func:`test_metrics` tag (all but ``t``, which is the step) at every
+    test, with ``global_step`` = the test's ``t``. The coordinator stays the only writer
+    of ``events.jsonl``; this reads the records the driver gets back. Uses tensorboardX
+    (no TensorFlow).
+
+    A new writer starts with a purge marker at step 0 and first writes ``history`` (the
+    events already in the log): a resumed run's folder may hold records of steps that the
+    resume redoes (they were set aside from the log), and TensorBoard drops every earlier
+    record at or after a purge step, so the folder shows exactly what the log holds.
+
+    Args:
+        run_dir: the run folder (files go to ``run_dir/tb/``).
+        history: events logged before this writer started (a resumed run's log).
+    """
+
+    def __init__(self, run_dir: str | Path, history: Iterable[dict] = ()):
+        from tensorboardX import SummaryWriter
+
+        self.dir = Path(run_dir) / TENSORBOARD_DIR
+        self.seen: list[dict] = []
+        self.num_tests = 0
+        history = list(history)
+        # flush_secs: the writer's own thread flushes at least this often (add() also
+        # flushes), so `tensorboard --logdir` follows a live run.
+        self._w = SummaryWriter(str(self.dir), purge_step=0 if history else None, flush_secs=10)
+        self.add(history)
+
+    def add(self, events: Iterable[dict]) -> None:
+        """Write the tests among ``events`` (the records after those already given)."""
+        wrote = False
+        for e in events:
+            self.seen.append(e)
+            if e.get("kind") == "test":
+                self._write(e, self.seen)
+                wrote = True
+        if wrote:
+            self._w.flush()
+
+    def _write(self, e: dict, so_far: list[dict]) -> None:
+        m = test_metrics(e, so_far)
+        t = m.pop("t")
+        for tag, v in m.items():
+            self._w.add_scalar(tag, v, global_step=t)
+        self.num_tests += 1
+
+    def catch_up(self, events: list[dict]) -> None:
+        """Write the tests of the complete log ``events`` beyond the ones written so far.
+
+        The driver re-reads the log at the end (it is the whole truth): a stop can cut
+        off the events of the iteration it interrupted, which the driver then never got.
+        Tests come in log order and only ever after the driver's last batch, so counting
+        them is enough to find the missing ones.
+        """
+        k = 0
+        for i, e in enumerate(events):
+            if e.get("kind") == "test":
+                k += 1
+                if k > self.num_tests:
+                    self._write(e, events[:i + 1])
+        self.seen = list(events)
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.close()
+
+
+def read_tensorboard(run_dir: str | Path) -> dict[str, list[tuple[int, float]]]:
+    """The scalars of a run folder's TensorBoard files: ``{tag: [(step, value), ...]}``
+    in file order, honouring purge markers as TensorBoard does. Reads the TFRecord
+    framing (with its CRCs) and tensorboardX's protobuf messages: no TensorFlow.
+    """
+    import struct
+
+    from tensorboardX.crc32c import crc32c
+    from tensorboardX.proto.event_pb2 import Event
+
+    def masked(data: bytes) -> int:
+        c = crc32c(data)
+        return (((c >> 15) | (c << 17)) + 0xA282EAD8) & 0xFFFFFFFF
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for f in sorted((Path(run_dir) / TENSORBOARD_DIR).glob("events.out.tfevents.*")):
+        raw = f.read_bytes()
+        i = 0
+        while i + 12 <= len(raw):
+            header = raw[i:i + 8]
+            (n,) = struct.unpack("<Q", header)
+            (hcrc,) = struct.unpack("<I", raw[i + 8:i + 12])
+            data = raw[i + 12:i + 12 + n]
+            (dcrc,) = struct.unpack("<I", raw[i + 12 + n:i + 16 + n])
+            if hcrc != masked(header) or dcrc != masked(data):
+                raise ValueError(f"{f}: corrupt record at byte {i}")
+            i += 16 + n
+            ev = Event.FromString(data)
+            if ev.HasField("session_log") and ev.session_log.status == ev.session_log.START:
+                for tag in out:  # TensorBoard's purge: drop records at or after this step
+                    out[tag] = [(s, v) for s, v in out[tag] if s < ev.step]
+            for v in ev.summary.value:
+                out.setdefault(v.tag, []).append((int(ev.step), float(v.simple_value)))
+    return out
+
+
 def write_tests_csv(run_dir: str | Path, events: Iterable[dict]) -> Path:
     import csv
 
@@ -201,6 +341,14 @@ def plot_learning_curve(run_dir: str | Path, events: list[dict], title: str) -> 
 
 
 def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
+    """The summary of a finished run (``summary.json``).
+
+    ``budget_steps`` is the configured budget (``total_steps`` of the config);
+    ``steps_taken`` the environment steps the run really took, which may exceed the
+    budget by up to one episode (the run stops after the evaluation that reaches it).
+    ``total_steps`` repeats ``steps_taken``: the key summaries had before the two were
+    split, kept for the scripts and tests that read it.
+    """
     rows = test_rows(events)
     final = rows[-1]["return_mean"] if rows else None
     best = max((r["return_mean"] for r in rows), default=None)
@@ -212,7 +360,9 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
         "pop_size": cfg.terl.pop_size,
         "ratio": cfg.terl.ratio,
         "schedule": cfg.schedule,
-        "total_steps": t,
+        "budget_steps": int(cfg.total_steps),
+        "steps_taken": int(t),
+        "total_steps": int(t),
         "final_return": final,
         "best_return": best,
         "num_tests": len(rows),
@@ -227,7 +377,7 @@ def summary_line(s: dict, run_dir: str | Path) -> str:
         return "n/a" if x is None else f"{x:.1f}"
 
     mins, secs = divmod(int(s["wall_s"]), 60)
-    return (f"done: {s['algo']} on {s['env']} seed {s['seed']}: {s['total_steps']:,} steps in "
+    return (f"done: {s['algo']} on {s['env']} seed {s['seed']}: {s['steps_taken']:,} steps in "
             f"{mins}m{secs:02d}s ({s['env_steps_per_s']} steps/s); final test return {f(s['final_return'])}, "
             f"best {f(s['best_return'])}; outputs in {run_dir}")
 

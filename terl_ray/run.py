@@ -20,6 +20,7 @@ from typing import Any
 
 from .config import ConfigError, RunConfig, from_dict, load_yaml, merge, run_config, to_dict
 from .envs import check_env
+from .progress import DEFAULT_EVERY_S
 
 #: Presets the CLI starts from when no --config is given (flags override them).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -57,7 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray address: 'auto' or host:port joins a cluster "
                    "(default: $RAY_ADDRESS, else a local Ray with --num-cpus)")
     p.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray (default 2)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar: plain progress lines, as when stderr is not a terminal")
+    p.add_argument("--progress-every", type=float, default=DEFAULT_EVERY_S, metavar="SECONDS",
+                   help=f"without a bar: at most one progress line per SECONDS (default {DEFAULT_EVERY_S:g})")
     return p
 
 
@@ -93,19 +97,44 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     overrides = {k: v for k, v in flags.items() if v is not None}
     overrides.update(_parse_set(args.set))
     cfg = run_config(merge({}, base), **overrides)
+    return apply_algo(cfg, schedule_given="schedule" in overrides or "schedule" in base)
+
+
+def apply_algo(cfg: RunConfig, schedule_given: bool) -> RunConfig:
+    """What the chosen algorithm fixes in a validated config (the CLI and
+    ``terl_ray.train`` alike). Raises ConfigError for an algorithm this driver cannot run.
+
+    Args:
+        cfg: the validated config.
+        schedule_given: whether the user chose the schedule (else td3 runs sequential).
+    """
     if cfg.algo == "td3":
         # The TD3 baseline is one individual that always trains: n = 1, and ratio 1.0 keeps
         # it in stage 1 (no stage switch in its log), as the Tune grids do. With one
         # individual there is nothing to overlap: the schedule is sequential (a test runs
         # right after the episode that crossed its point) unless one is asked for.
         fixed = {"terl.pop_size": 1, "terl.ratio": 1.0}
-        if args.schedule is None and "schedule" not in overrides and "schedule" not in base:
+        if not schedule_given:
             fixed["schedule"] = "sequential"
         cfg = run_config(to_dict(cfg), **fixed)
     elif cfg.algo in ("ppo", "sac"):
         raise ConfigError(f"algo = {cfg.algo!r} runs through Ray Tune (RLlib): use "
                           "python -m terl_ray.tune tune_configs/baselines_smoke.yaml")
     return cfg
+
+
+def new_run_dir(run_dir: Path, flag: str = "--out") -> Path:
+    """Create a fresh run folder; an existing one that holds anything is refused
+    (ConfigError naming ``flag``): a run folder is never overwritten."""
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise ConfigError(
+            f"{flag} {str(run_dir)!r} already holds a run: pass --resume {run_dir} to continue it, or a fresh {flag}"
+            if flag == "--out" else
+            f"{flag}={str(run_dir)!r} already holds a run: give a fresh folder, or continue that run with "
+            f"python -m terl_ray.run --resume {run_dir}"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
 
 
 def default_out(cfg: RunConfig) -> Path:
@@ -148,12 +177,7 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
         return args, Prepared(cfg, run_dir, ckpt, kept)
     cfg = resolve_config(args)
     check_env(cfg.env)
-    run_dir = Path(args.out) if args.out else default_out(cfg)
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise ConfigError(
-            f"--out {str(run_dir)!r} already holds a run: pass --resume {run_dir} to continue it, or a fresh --out"
-        )
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = new_run_dir(Path(args.out) if args.out else default_out(cfg))
     return args, Prepared(cfg, run_dir, None, 0)
 
 
@@ -170,37 +194,48 @@ def init_ray(address: str | None, num_cpus: int) -> None:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
 
 
-def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | None = None,
-            on_events: Any = None, scheduling: Any = None, coordinator_sinks: Any = ()) -> dict | None:
-    """Run (or resume) on the current Ray; write outputs as events arrive.
+def execute(prep: Prepared, progress: bool | str | None = True, stop_after_iterations: int | None = None,
+            on_events: Any = None, scheduling: Any = None, coordinator_sinks: Any = (),
+            local: bool = False, progress_every_s: float = DEFAULT_EVERY_S) -> dict | None:
+    """Run (or resume) on the current Ray, or in this process; write outputs as events arrive.
 
     Args:
         prep: from :func:`prepare` (or built directly: config, run folder, checkpoint).
-        progress: draw a progress bar (else one line per iteration).
+        progress: ``True`` or ``"bar"`` draws a progress bar; ``False`` or ``"lines"``
+            prints a rounded line per test, at most one per ``progress_every_s``
+            (:mod:`terl_ray.progress`); ``None`` or ``"off"`` prints no progress.
         stop_after_iterations: stop (with a checkpoint) after this many iterations.
         on_events: called as ``on_events(new_events, run_dir)`` after every iteration
-            (the Tune trainable reports through it).
+            (the Tune trainable and ``terl_ray.train(progress=...)`` report through it).
         scheduling: a Ray scheduling strategy for all the run's actors (a Tune trial's
             placement group); default: coordinator and buffer on this node, individuals
             spread over the cluster.
-        coordinator_sinks: picklable event subscribers run inside the coordinator actor
+        coordinator_sinks: picklable event subscribers run inside the coordinator
             (fault drills: :mod:`terl_ray.faults`).
+        local: run the coordinator and the population in this process (no Ray at all):
+            :class:`~terl_ray.coordinator.CoordinatorService` on a
+            :class:`~terl_ray.coordinator.LocalPopulation`. The run folder is the same.
+        progress_every_s: shortest interval between two progress lines, in seconds.
 
-    The coordinator actor writes ``events.jsonl`` (see :class:`~terl_ray.actors.CoordinatorActor`);
-    this function only reads it, so stopping the driver at any moment loses no event.
+    The coordinator writes ``events.jsonl`` (see
+    :class:`~terl_ray.coordinator.CoordinatorService`) and the policy files; this function
+    only reads the events, and writes the test table, TensorBoard files (``tb/``), the
+    curve and the summary from them, so stopping the driver at any moment loses no event.
 
-    Returns the summary, or None if stopped early (Ctrl-C / ``stop_after_iterations``),
-    in which case a checkpoint has been written and ``--resume`` continues the run.
+    Returns the summary, or None if stopped early (Ctrl-C / SIGTERM /
+    ``stop_after_iterations``), in which case a checkpoint has been written and
+    ``--resume`` continues the run.
     """
     import threading
 
-    import ray
-
-    from .actors import start_coordinator
-    from .outputs import (finish_run, plot_learning_curve, read_events, remove_partial_checkpoints,
-                          truncate_events, write_config, write_tests_csv)
+    from .outputs import (TensorBoardLog, finish_run, plot_learning_curve, read_events,
+                          remove_partial_checkpoints, truncate_events, write_config, write_tests_csv)
     from .procinfo import peak_rss_mib
+    from .progress import LineProgress
 
+    mode = {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
+    if mode not in ("bar", "lines", "off"):
+        raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
     cfg, run_dir = prep.cfg, prep.run_dir
     events_path = run_dir / "events.jsonl"
     if prep.resume_from is not None:
@@ -210,24 +245,51 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
     else:
         write_config(run_dir, cfg)
     events = read_events(events_path)
-    coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
+    if local:
+        from .coordinator import CoordinatorService, LocalPopulation
+
+        service = CoordinatorService(cfg, LocalPopulation(cfg), run_dir, prep.resume_from, coordinator_sinks)
+
+        def call(method: str) -> Any:
+            return getattr(service, method)()
+    else:
+        import ray
+
+        from .actors import start_coordinator
+
+        coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
+
+        def call(method: str) -> Any:
+            return ray.get(getattr(coord, method).remote())
     t_start = time.perf_counter()
-    state = ray.get(coord.progress.remote())
-    bar = None
-    if progress:
+    state = call("progress")
+    bar = lines = None
+    if mode == "bar":
         from tqdm import tqdm
 
         bar = tqdm(total=cfg.total_steps, initial=min(state["t"], cfg.total_steps), unit="step",
                    dynamic_ncols=True, desc=f"{cfg.algo} {cfg.env}")
+    elif mode == "lines":
+        lines = LineProgress(cfg.total_steps, t0=state["t"], every_s=progress_every_s, history=events)
+    tb = TensorBoardLog(run_dir, history=events)
     best_test = max((e["return_mean"] for e in events if e.get("kind") == "test"), default=None)
     stopped = False
     iterations = 0
+    signals: list[int] = []
 
     def _sigterm(*_):  # ray job stop sends SIGTERM: stop like Ctrl-C
         raise KeyboardInterrupt
 
     main_thread = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, _sigterm) if main_thread else None
+    old: dict[int, Any] = {}
+    if main_thread:
+        if local:
+            # In this process the iteration itself would be interrupted half-done: a
+            # signal only asks to stop after it (checked between iterations).
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, lambda signum, frame: signals.append(signum))
+        else:
+            old[signal.SIGTERM] = signal.signal(signal.SIGTERM, _sigterm)
     try:
         done = state["done"]
         # A resumed run always logs its `resumed` record, even one that had finished all its
@@ -235,23 +297,24 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
         pending = prep.resume_from is not None
         while not done or pending:
             pending = False
-            new = ray.get(coord.run_iteration.remote())
+            new = call("run_iteration")
             iterations += 1
             events.extend(new)
+            tb.add(new)
             if any(e["kind"] == "test" for e in new):
                 write_tests_csv(run_dir, events)
                 best_test = max((e["return_mean"] for e in events if e.get("kind") == "test"), default=None)
             if on_events is not None:
                 on_events(new, run_dir)
-            state = ray.get(coord.progress.remote())
+            state = call("progress")
             done = state["done"]
             if bar is not None:
                 bar.n = min(state["t"], cfg.total_steps)
                 bar.set_postfix(stage=state["stage"], best_test=None if best_test is None else round(best_test, 1))
                 bar.refresh()
-            else:
-                print(f"t={state['t']} stage={state['stage']} best_test={best_test}", flush=True)
-            if not done and stop_after_iterations is not None and iterations >= stop_after_iterations:
+            elif lines is not None:
+                lines.update(new, state["t"], state["stage"], done=done)
+            if not done and (signals or (stop_after_iterations is not None and iterations >= stop_after_iterations)):
                 raise KeyboardInterrupt
     except KeyboardInterrupt:
         stopped = True
@@ -260,22 +323,28 @@ def execute(prep: Prepared, progress: bool = True, stop_after_iterations: int | 
         print("\nstopping: writing a checkpoint ...", flush=True)
         # Queued behind the iteration the coordinator may still be running: that iteration
         # finishes, its events are logged, then the checkpoint counts them.
-        ray.get(coord.checkpoint.remote())
-        print(f"stopped at t={ray.get(coord.progress.remote())['t']}; continue with: "
+        call("checkpoint")
+        print(f"stopped at t={call('progress')['t']}; continue with: "
               f"python -m terl_ray.run --resume {run_dir}", flush=True)
+    except BaseException:
+        tb.close()
+        raise
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         if bar is not None and not stopped:
             bar.close()
-    ray.get(coord.close_log.remote())
+    call("close_log")
     events = read_events(events_path)  # the log as the coordinator wrote it: the whole truth
+    tb.catch_up(events)
+    tb.close()
     write_tests_csv(run_dir, events)
     plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} on {cfg.env} (seed {cfg.seed})")
-    perf = ray.get(coord.perf.remote())
+    perf = call("perf")
     perf["peak_rss_mib"]["driver"] = peak_rss_mib()
-    ray.get(coord.shutdown.remote())
-    ray.kill(coord)
+    if not local:
+        ray.get(coord.shutdown.remote())
+        ray.kill(coord)
     if stopped:
         return None
     wall = events[-1].get("wall_time", time.perf_counter() - t_start) if events else 0.0
@@ -297,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: Ray did not start ({first}): retry, or pass --address of a running cluster",
               file=sys.stderr)
         return 3
-    summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty())
+    summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty(),
+                      progress_every_s=args.progress_every)
     return 0 if summary is not None else 130
 
 

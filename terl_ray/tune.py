@@ -6,7 +6,8 @@ placement group. The group counts the whole population (one bundle per individua
 one for the trial's driver), so trials share a cluster correctly.
 
 The trial folder holds our run files (``config.yaml``, ``events.jsonl``, ``tests.csv``,
-``learning_curve.png``, ``summary.json``, ``checkpoints/``) beside Tune's own
+``learning_curve.png``, ``summary.json``, ``policy.pt``, ``policy_best.pt``, ``tb/``,
+``checkpoints/``) beside Tune's own
 (``result.json``, ``progress.csv``, TensorBoard ``events.out.tfevents.*``, Tune's
 ``checkpoint_*``). A metric dict is reported at every test (every ``terl.test_every``
 steps), with a Tune checkpoint attached whenever the run wrote one (every
@@ -22,10 +23,11 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
 
 from .config import ConfigError, RunConfig, from_dict, to_dict, validate
 from .experiment import Experiment, load_experiment, trial_name
+# The metric names of a trial are the run folder's TensorBoard tags too: one mapping.
+from .outputs import test_metrics as _metrics
 
 DEFAULT_STORAGE = "runs/tune"
 
@@ -38,21 +40,6 @@ def trial_bundles(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]
         ind["GPU"] = float(cfg.resources.gpus_per_individual)
     driver = {"CPU": float(cpus_driver) + float(cfg.resources.cpus_buffer)}
     return [driver] + [dict(ind) for _ in range(cfg.terl.pop_size)]
-
-
-def _metrics(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
-    wall = max(float(e.get("wall_time", 0.0)), 1e-9)
-    pso = sum(1 for x in events_so_far if x.get("kind") == "pso")
-    return {
-        "t": int(e["t"]),
-        "test/return_mean": float(e["return_mean"]),
-        "test/return_max": float(max(e["returns"])),
-        "test/return_min": float(min(e["returns"])),
-        "controller/stage": int(e["stage"]),
-        "controller/best_individual": int(e["individual"]),
-        "pso/updates": pso,
-        "perf/env_steps_per_s": float(e["t"]) / wall,
-    }
 
 
 def _tune_checkpoint(run_dir: Path, step_dir: Path):
@@ -98,8 +85,9 @@ def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
 
 def trial_reporter():
     """An ``on_events`` callback for a trial: ``tune.report`` at every test (TERL's metric
-    names), with a Tune checkpoint attached to the last report of a batch of events that
-    wrote a run checkpoint (reported alone when no test came with it)."""
+    names, :func:`terl_ray.outputs.test_metrics`), with a Tune checkpoint attached to the
+    last report of a batch of events that wrote a run checkpoint (reported alone when no
+    test came with it)."""
     from ray import tune
 
     seen: list[dict] = []

@@ -1,0 +1,188 @@
+"""The trained policy as a small file of its own, and the callable that plays it.
+
+Every run folder gets (written by the coordinator, beside ``events.jsonl``):
+
+    policy.pt        the tested individual b's actor as of the last checkpoint: at the
+                     end of a run the final actor (the one of the final test); at a stop,
+                     the actor at the stop's checkpoint
+    policy_best.pt   b's actor at the test with the highest return_mean so far
+
+A file is ``torch.save`` of plain data (ints, floats, strings, lists, a dict of float32
+tensors), so ``torch.load(..., weights_only=True)`` reads it: no pickled code runs.
+:func:`load_policy` gives the callable ``obs -> action`` (numpy in, numpy out).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+#: Which policy -> its file name in a run folder.
+POLICY_FILES = {"final": "policy.pt", "best": "policy_best.pt"}
+
+#: Written into every policy file; :func:`load_policy` refuses other formats.
+FORMAT = "terl_ray.policy/1"
+
+
+def actor_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int,
+                          hidden_sizes: Sequence[int]) -> dict[str, Any]:
+    """The ``state_dict`` layout of :class:`terl_ray.td3.Actor` (``net.<2k>.weight``,
+    ``net.<2k>.bias``) from the flat vector of ``TD3Learner.get_actor_flat``.
+
+    Built from shapes alone, without constructing an ``Actor``: construction would draw
+    from torch's global RNG, which an in-process run shares with its learners.
+    """
+    import torch
+
+    dims = [int(obs_dim), *[int(h) for h in hidden_sizes], int(act_dim)]
+    flat = np.asarray(flat, np.float32)
+    need = sum(b * a + b for a, b in zip(dims, dims[1:]))
+    if flat.shape != (need,):
+        raise ValueError(f"actor vector has shape {flat.shape}, expected ({need},) for layers {dims}")
+    out: dict[str, Any] = {}
+    i = 0
+    for k, (a, b) in enumerate(zip(dims, dims[1:])):  # parameters() order: weight, bias per Linear
+        out[f"net.{2 * k}.weight"] = torch.tensor(flat[i:i + a * b].reshape(b, a))
+        i += a * b
+        out[f"net.{2 * k}.bias"] = torch.tensor(flat[i:i + b])
+        i += b
+    return out
+
+
+def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int],
+                  act_low: Sequence[float], act_high: Sequence[float], **meta: Any) -> dict[str, Any]:
+    """What a policy file holds: the actor's weights, sizes, action bounds, env id, and
+    ``meta`` (``which``, ``t``, ``individual``, ``return_mean``, ``algo``, ``seed``)."""
+    return {
+        "format": FORMAT,
+        "env": str(env_id),
+        "obs_dim": int(obs_dim),
+        "act_dim": int(act_dim),
+        "hidden_sizes": [int(h) for h in hidden_sizes],
+        "action_low": [float(x) for x in act_low],
+        "action_high": [float(x) for x in act_high],
+        "actor": actor_state_from_flat(flat, obs_dim, act_dim, hidden_sizes),
+        **meta,
+    }
+
+
+def write_policy(path: str | Path, record: dict[str, Any]) -> Path:
+    """``torch.save`` the record atomically (a reader never sees half a file)."""
+    import torch
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(record, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+class Policy:
+    """A trained actor as a function ``obs -> action``, noise-free.
+
+    ``policy(obs)`` takes one observation of shape ``(obs_dim,)`` or a batch
+    ``(n, obs_dim)`` (anything ``numpy.asarray`` reads) and returns float32 actions of
+    shape ``(act_dim,)`` or ``(n, act_dim)``, clipped to the action bounds. It computes
+    what the learner's ``act`` computes (the same torch modules and operations), so a
+    single observation gives the learner's action bit for bit.
+
+    Attributes:
+        env_id: the gymnasium id the policy was trained on.
+        obs_dim, act_dim: observation and action sizes.
+        action_low, action_high: the action bounds (float32 arrays).
+        info: the rest of the file: ``which`` ('final' / 'best'), ``t`` (steps when it
+            was saved), ``individual``, ``return_mean`` (of its test), ``algo``, ``seed``.
+    """
+
+    def __init__(self, record: dict[str, Any], source: str = "<record>"):
+        import torch
+
+        from .td3 import Actor
+
+        if record.get("format") != FORMAT:
+            raise ValueError(f"{source} is not a terl_ray policy file (format {record.get('format')!r}, "
+                             f"expected {FORMAT!r})")
+        self.env_id = record["env"]
+        self.obs_dim, self.act_dim = int(record["obs_dim"]), int(record["act_dim"])
+        self.hidden_sizes = tuple(int(h) for h in record["hidden_sizes"])
+        self.action_low = np.asarray(record["action_low"], np.float32)
+        self.action_high = np.asarray(record["action_high"], np.float32)
+        scale = (self.action_high - self.action_low) / 2.0
+        bias = (self.action_high + self.action_low) / 2.0
+        # Construction draws random initial weights: from a forked RNG, so loading a
+        # policy leaves the caller's torch RNG as it was. The weights are replaced next.
+        with torch.random.fork_rng(devices=[]):
+            self._actor = Actor(self.obs_dim, self.act_dim, self.hidden_sizes, scale, bias)
+        state = dict(record["actor"])
+        state["scale"] = torch.as_tensor(scale, dtype=torch.float32)
+        state["bias"] = torch.as_tensor(bias, dtype=torch.float32)
+        self._actor.load_state_dict(state)
+        self._actor.eval()
+        self.info = {k: v for k, v in record.items()
+                     if k not in ("format", "env", "obs_dim", "act_dim", "hidden_sizes", "action_low",
+                                  "action_high", "actor")}
+        self.source = source
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        import torch
+
+        x = np.asarray(obs, np.float32)
+        if x.ndim not in (1, 2) or x.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation of shape {x.shape}: this policy ({self.env_id}) takes "
+                             f"({self.obs_dim},) or (batch, {self.obs_dim})")
+        single = x.ndim == 1
+        with torch.no_grad():
+            a = self._actor(torch.from_numpy(np.ascontiguousarray(x.reshape(-1, self.obs_dim)))).numpy()
+        a = np.clip(a, self.action_low, self.action_high)
+        return a[0] if single else a
+
+    def __repr__(self) -> str:
+        extra = ", ".join(f"{k}={self.info[k]!r}" for k in ("which", "t", "return_mean") if k in self.info)
+        return f"Policy({self.env_id}, obs {self.obs_dim} -> act {self.act_dim}, {extra})"
+
+
+def policy_path(run_dir: str | Path, which: str = "final") -> Path:
+    """The file of policy ``which`` ('final' or 'best') in a run folder."""
+    if which not in POLICY_FILES:
+        raise ValueError(f"which = {which!r} is invalid: use 'final' (policy.pt) or 'best' (policy_best.pt)")
+    return Path(run_dir) / POLICY_FILES[which]
+
+
+def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
+    """The trained policy of a run folder as a callable ``obs -> action``.
+
+    Args:
+        run_dir: a run folder (``python -m terl_ray.run``, ``terl_ray.train``, a Tune
+            trial folder), or a policy file itself.
+        which: 'final' (``policy.pt``: b's actor at the end, or at the last checkpoint
+            of a stopped run) or 'best' (``policy_best.pt``: b's actor at its best test).
+
+    Raises:
+        FileNotFoundError: the folder has no such file (one line saying how to get one).
+        ValueError: the file is not a policy file, or ``which`` is unknown.
+    """
+    import torch
+
+    p = Path(run_dir)
+    if p.is_file():
+        path = p
+    else:
+        path = policy_path(p, which)
+        if not p.is_dir():
+            raise FileNotFoundError(f"{str(p)!r} is not a run folder (no such directory)")
+        if not path.is_file():
+            when = "at every checkpoint and at its end" if which == "final" else "at its first test"
+            raise FileNotFoundError(
+                f"{str(path)!r} does not exist: a run writes {path.name} {when}; finish this one "
+                f"(python -m terl_ray.run --resume {p}) or train one (runs made before policy files "
+                "existed have none)")
+    try:
+        record = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file: one line naming it
+        raise ValueError(f"{str(path)!r} is not a readable policy file: {str(exc).splitlines()[0][:200]}") from exc
+    if not isinstance(record, dict):
+        raise ValueError(f"{str(path)!r} is not a terl_ray policy file")
+    return Policy(record, source=str(path))
