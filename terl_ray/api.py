@@ -179,7 +179,7 @@ def train(
 
     on_events = None
     if progress is not None:
-        from .outputs import test_metrics
+        from .outputs import metrics_of_test
 
         seen: list[dict] = []
 
@@ -187,7 +187,7 @@ def train(
             seen.extend(new)
             for e in new:
                 if e.get("kind") == "test":
-                    m = test_metrics(e, seen)
+                    m = metrics_of_test(e, seen)
                     progress(m.pop("t"), m)
 
     mode = ("bar" if sys.stderr.isatty() else "lines") if verbose else "off"

@@ -152,7 +152,7 @@ def test_rows(events: Iterable[dict]) -> list[dict]:
     return rows
 
 
-def test_metrics(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
+def metrics_of_test(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
     """The namespaced metrics of one ``test`` record: what Tune trials report, what the
     run folder's TensorBoard files hold and what ``terl_ray.train(progress=...)`` gets.
 
@@ -187,7 +187,7 @@ TENSORBOARD_DIR = "tb"
 class TensorBoardLog:
     """The run's metrics as TensorBoard scalars, written by the driver as events arrive.
 
-    One scalar per :func:`test_metrics` tag (all but ``t``, which is the step) at every
+    One scalar per :func:`metrics_of_test` tag (all but ``t``, which is the step) at every
     test, with ``global_step`` = the test's ``t``. The coordinator stays the only writer
     of ``events.jsonl``; this reads the records the driver gets back. Uses tensorboardX
     (no TensorFlow).
@@ -226,7 +226,7 @@ class TensorBoardLog:
             self._w.flush()
 
     def _write(self, e: dict, so_far: list[dict]) -> None:
-        m = test_metrics(e, so_far)
+        m = metrics_of_test(e, so_far)
         t = m.pop("t")
         for tag, v in m.items():
             self._w.add_scalar(tag, v, global_step=t)

@@ -56,9 +56,10 @@ def is_mujoco(env_id: str) -> bool:
 def headless_gl(env_id: str) -> str | None:
     """Set up headless rendering for ``env_id`` before its environment is made.
 
-    MuJoCo reads ``MUJOCO_GL`` once, when it is imported, and a backend that fails takes
-    the process down with it, so each candidate (EGL, then OSMesa) is tried in a
-    subprocess first. Returns the MuJoCo backend chosen (None for other tasks).
+    ``MUJOCO_GL`` picks the backend (gymnasium reads it when the env first renders); a
+    backend that cannot work may take the process down with it, so each candidate (the
+    one set already, else EGL, then OSMesa) is tried in a subprocess first. Returns the
+    MuJoCo backend chosen (None for other tasks).
 
     Raises:
         RenderUnavailable: no backend works (the message names the packages to install).
@@ -68,8 +69,6 @@ def headless_gl(env_id: str) -> str | None:
         if not os.environ.get("DISPLAY"):
             os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         return None
-    if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL"):
-        return os.environ["MUJOCO_GL"]  # chosen already in this process
     candidates = [os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]
     for gl in candidates:
         env = {**os.environ, "MUJOCO_GL": gl, "PYOPENGL_PLATFORM": gl}

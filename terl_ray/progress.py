@@ -22,10 +22,11 @@ def format_duration(seconds: float) -> str:
     s = max(0.0, float(seconds))
     if s < 90:
         return f"{s:.0f}s"
-    if s < 3600:
-        return f"{s / 60:.0f}m"
-    if s < 48 * 3600:
-        h, m = divmod(int(round(s / 60)), 60)
+    minutes = int(round(s / 60))  # rounded first, so 59.9 minutes reads 1h00m, not 60m
+    if minutes < 60:
+        return f"{minutes}m"
+    if minutes < 48 * 60:
+        h, m = divmod(minutes, 60)
         return f"{h}h{m:02d}m"
     d, h = divmod(int(round(s / 3600)), 24)
     return f"{d}d{h:02d}h"

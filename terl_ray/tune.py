@@ -27,7 +27,7 @@ from pathlib import Path
 from .config import ConfigError, RunConfig, from_dict, to_dict, validate
 from .experiment import Experiment, load_experiment, trial_name
 # The metric names of a trial are the run folder's TensorBoard tags too: one mapping.
-from .outputs import test_metrics as _metrics
+from .outputs import metrics_of_test as _metrics
 
 DEFAULT_STORAGE = "runs/tune"
 
@@ -85,7 +85,7 @@ def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
 
 def trial_reporter():
     """An ``on_events`` callback for a trial: ``tune.report`` at every test (TERL's metric
-    names, :func:`terl_ray.outputs.test_metrics`), with a Tune checkpoint attached to the
+    names, :func:`terl_ray.outputs.metrics_of_test`), with a Tune checkpoint attached to the
     last report of a batch of events that wrote a run checkpoint (reported alone when no
     test came with it)."""
     from ray import tune
