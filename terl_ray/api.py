@@ -151,9 +151,6 @@ def train(
             wrote a checkpoint and ``policy.pt`` first, and ``python -m terl_ray.run
             --resume RUN_DIR`` continues it.
     """
-    import contextlib
-    import io
-
     from .envs import check_env
     from .run import Prepared, apply_algo, default_out, execute, init_ray, new_run_dir
 
@@ -190,10 +187,8 @@ def train(
                     m = metrics_of_test(e, seen)
                     progress(m.pop("t"), m)
 
-    mode = ("bar" if sys.stderr.isatty() else "lines") if verbose else "off"
-    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
-    with quiet:  # verbose=False: not even the summary line
-        summary = execute(Prepared(cfg, run_dir, None, 0), progress=mode, on_events=on_events, local=local)
+    summary = execute(Prepared(cfg, run_dir, None, 0), progress="bar" if sys.stderr.isatty() else "lines",
+                      on_events=on_events, local=local, quiet=not verbose)
     if summary is None:
         raise KeyboardInterrupt(f"the run was stopped; it wrote a checkpoint and policy.pt in {run_dir}; "
                                 f"continue it with: python -m terl_ray.run --resume {run_dir}")

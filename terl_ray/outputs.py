@@ -389,9 +389,9 @@ def write_summary(run_dir: str | Path, summary: dict) -> Path:
 
 
 def finish_run(run_dir: str | Path, cfg: RunConfig, events: list[dict], wall_s: float,
-               **extra: Any) -> dict:
+               *, echo: bool = True, **extra: Any) -> dict:
     """The tail of every finished run: summary.json (``summarise`` plus ``extra`` keys),
-    tests.parquet beside tests.csv, and the one-line summary on stdout."""
+    tests.parquet beside tests.csv, and (if ``echo``) the one-line summary on stdout."""
     summary = summarise(cfg, events, wall_s) | extra
     try:
         import pandas as pd
@@ -400,5 +400,6 @@ def finish_run(run_dir: str | Path, cfg: RunConfig, events: list[dict], wall_s: 
     except Exception:  # noqa: BLE001 - parquet is a convenience copy of tests.csv
         pass
     write_summary(run_dir, summary)
-    print(summary_line(summary, run_dir), flush=True)
+    if echo:
+        print(summary_line(summary, run_dir), flush=True)
     return summary

@@ -196,7 +196,7 @@ def init_ray(address: str | None, num_cpus: int) -> None:
 
 def execute(prep: Prepared, progress: bool | str | None = True, stop_after_iterations: int | None = None,
             on_events: Any = None, scheduling: Any = None, coordinator_sinks: Any = (),
-            local: bool = False, progress_every_s: float = DEFAULT_EVERY_S) -> dict | None:
+            local: bool = False, progress_every_s: float = DEFAULT_EVERY_S, quiet: bool = False) -> dict | None:
     """Run (or resume) on the current Ray, or in this process; write outputs as events arrive.
 
     Args:
@@ -216,6 +216,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
             :class:`~terl_ray.coordinator.CoordinatorService` on a
             :class:`~terl_ray.coordinator.LocalPopulation`. The run folder is the same.
         progress_every_s: shortest interval between two progress lines, in seconds.
+        quiet: no progress and no summary line (what a stop or a resume does is still
+            printed).
 
     The coordinator writes ``events.jsonl`` (see
     :class:`~terl_ray.coordinator.CoordinatorService`) and the policy files; this function
@@ -233,7 +235,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     from .procinfo import peak_rss_mib
     from .progress import LineProgress
 
-    mode = {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
+    mode = "off" if quiet else {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
     if mode not in ("bar", "lines", "off"):
         raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
     cfg, run_dir = prep.cfg, prep.run_dir
@@ -348,7 +350,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     if stopped:
         return None
     wall = events[-1].get("wall_time", time.perf_counter() - t_start) if events else 0.0
-    return finish_run(run_dir, cfg, events, wall, perf={k: v for k, v in perf.items() if k != "individuals"})
+    return finish_run(run_dir, cfg, events, wall, echo=not quiet,
+                      perf={k: v for k, v in perf.items() if k != "individuals"})
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -186,14 +186,16 @@ def test_import_is_cheap():
     assert r.stdout.strip() == "[]", r.stderr
 
 
-def test_train_td3_from_a_config(tmp_path):
-    from terl_ray.config import run_config
-
-    cfg = run_config({**TINY, "algo": "td3", "total_steps": 800})
-    result = terl_ray.train(config=cfg, out=str(tmp_path / "td3"), local=True, verbose=False)
+def test_train_td3_from_a_config_quietly(tmp_path, capsys):
+    cfg = {**TINY, "algo": "td3", "total_steps": 800}  # config= in the YAML layout
+    result = terl_ray.train(config=cfg, out=str(tmp_path / "td3"), local=True, verbose=False,
+                            progress=lambda t, m: print(f"mine {t}"))
     assert result.config.terl.pop_size == 1 and result.config.terl.ratio == 1.0
+    assert result.config.schedule == "sequential"  # td3's default when none is chosen, as on the CLI
     assert result.summary["algo"] == "td3" and set(result.tests["individual"]) == {0}
     assert result.policy(np.zeros(3)).shape == (1,)
+    # verbose=False silences the run, not the caller's own output
+    assert capsys.readouterr().out.splitlines() == [f"mine {t}" for t in result.tests["t"]]
 
 
 def test_stopped_in_process_run_has_a_policy_and_resumes(tmp_path):
