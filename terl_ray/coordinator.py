@@ -510,9 +510,11 @@ class CoordinatorService:
         self._best_written = 0
         if resume_from is not None:
             self.coord.load_checkpoint(resume_from)
-            # The log is cut back to the checkpoint: so is the best policy (a best test
-            # after it was set aside with the events that recorded it).
+            # The log is cut back to the checkpoint: so are the policy files (a best test
+            # after it was set aside with the events that recorded it; a Tune trial
+            # restored on another node has only the checkpoint folder).
             self._write_best(force=True)
+            self._write_final()
 
     # ------------------------------------------------------------------ driver calls
 
