@@ -8,7 +8,9 @@ the coordinator). :class:`LocalPopulation` runs calls in this process; the Ray s
 (``actors.py``) plugs in actor handles. The coordinator never imports Ray.
 
 Events (``TERL-SPEC.md``, "The event log") are returned by :meth:`Coordinator.run_iteration`
-and passed to every subscriber given at construction.
+and passed to every subscriber given at construction. :class:`CoordinatorService` adds what
+a driver needs around it (the event log, the checkpoint rule, the policy files); the Ray
+coordinator actor is that service on Ray actors.
 """
 
 from __future__ import annotations

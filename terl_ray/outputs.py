@@ -192,10 +192,12 @@ class TensorBoardLog:
     of ``events.jsonl``; this reads the records the driver gets back. Uses tensorboardX
     (no TensorFlow).
 
-    A new writer starts with a purge marker at step 0 and first writes ``history`` (the
-    events already in the log): a resumed run's folder may hold records of steps that the
-    resume redoes (they were set aside from the log), and TensorBoard drops every earlier
-    record at or after a purge step, so the folder shows exactly what the log holds.
+    A writer given a ``history`` (a resumed run: the events its log keeps) starts a new
+    file with a purge marker at step 0, then writes that history again: the folder may
+    hold records of steps the resume redoes (set aside from the log), and TensorBoard
+    drops every earlier record at or after a purge step, so the folder then shows exactly
+    what the log holds (also where the earlier files are missing, e.g. a Tune trial
+    restored on another node).
 
     Args:
         run_dir: the run folder (files go to ``run_dir/tb/``).
