@@ -165,6 +165,128 @@ class RLlibConfig:
 
 
 @dataclass(frozen=True)
+class ERLConfig:
+    """ERL (Khadka & Tumer, NeurIPS 2018), TD3 variant (algo 'erl'; ignored otherwise).
+
+    Defaults are the authors' (``ShawK91/Evolutionary-Reinforcement-Learning`` at commit
+    ``6019399f``): ``run_erl.py`` class ``Parameters`` for the population, the per-task
+    values and the probabilities; ``core/mod_neuro_evo.py`` ``SSNE.mutate_inplace`` for the
+    mutation constants (hard-coded there) and ``SSNE.epoch`` for the tournament size. A
+    field left at None takes the per-task value of :data:`ERL_TASK_DEFAULTS` (the authors'
+    ``if env_tag == ...`` table; every other task takes their ``else`` branch).
+    """
+
+    pop_size: int = 10
+    """EA actors k (run_erl.py: pop_size = 10); the RL agent is one more individual."""
+    elite_fraction: float | None = None
+    """Fraction of k kept as elites, int(fraction * k) >= 1 (run_erl.py: Hopper, Ant 0.3;
+    Reacher, Walker2d 0.2; else 0.1). None = the task's value."""
+    num_evals: int | None = None
+    """Noise-free episodes per fitness evaluation, their mean is the fitness (run_erl.py:
+    Hopper, Reacher 5; Walker2d 3; else 1). None = the task's value."""
+    synch_period: int | None = None
+    """The RL actor replaces the worst EA actor when the episode count is a multiple of
+    this (run_erl.py synch_period: Hopper, Ant 1; else 10, i.e. every 10 generations).
+    None = the task's value."""
+    tournament_size: int = 3
+    """Entrants per selection tournament (mod_neuro_evo.py SSNE.epoch: tournament_size=3)."""
+    crossover_prob: float = 0.0
+    """Probability of crossing each pair of selected members (run_erl.py: 0.0; the
+    unselected slots are always filled by crossover)."""
+    mutation_prob: float = 0.9
+    """Probability that a non-elite member is mutated (run_erl.py: 0.9)."""
+    mut_strength: float = 0.05
+    """Std of a normal mutation, relative to the weight (mutate_inplace: mut_strength)."""
+    mut_fraction: float = 0.1
+    """Mutations per weight matrix: uniform in [0, ceil(fraction * size)) (num_mutation_frac)."""
+    super_mut_strength: float = 10.0
+    """Std of a super mutation, relative to the weight (super_mut_strength)."""
+    super_mut_prob: float = 0.05
+    """Probability that a mutation is a super mutation (super_mut_prob)."""
+    reset_prob: float = 0.05
+    """Probability that a mutation resets the weight to N(0, 1) (reset_prob - super_mut_prob)."""
+    weight_clamp: float = 1_000_000.0
+    """Mutated weights are clipped to [-clamp, clamp] (regularize_weight(w, 1000000))."""
+    rl_sigma: float = 0.1
+    """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
+    the authors' DDPG used OU noise, theta 0.15, sigma 0.2, scale 0.3)."""
+
+
+#: run_erl.py ``Parameters``: the values that depend on the task (by gymnasium id without
+#: its version). Tasks not listed (the authors' ``else`` branches) take ``ERL_OTHER_TASKS``.
+ERL_TASK_DEFAULTS: dict[str, dict[str, Any]] = {
+    "Hopper": {"elite_fraction": 0.3, "num_evals": 5, "synch_period": 1},
+    "Ant": {"elite_fraction": 0.3, "num_evals": 1, "synch_period": 1},
+    "Reacher": {"elite_fraction": 0.2, "num_evals": 5, "synch_period": 10},
+    "Walker2d": {"elite_fraction": 0.2, "num_evals": 3, "synch_period": 10},
+}
+ERL_OTHER_TASKS: dict[str, Any] = {"elite_fraction": 0.1, "num_evals": 1, "synch_period": 10}
+
+
+def task_name(env: str) -> str:
+    """'Hopper-v5' -> 'Hopper' (the key of the per-task tables)."""
+    return env.split("-v")[0] if "-v" in env else env
+
+
+def erl_settings(cfg: "RunConfig") -> dict[str, Any]:
+    """Every ERL setting of a run, the per-task ones resolved (what the run uses)."""
+    e = cfg.erl
+    task = ERL_TASK_DEFAULTS.get(task_name(cfg.env), ERL_OTHER_TASKS)
+    out = {f.name: getattr(e, f.name) for f in fields(e)}
+    for k, v in task.items():
+        if out[k] is None:
+            out[k] = v
+    return out
+
+
+@dataclass(frozen=True)
+class CEMRLConfig:
+    """CEM-RL (Pourchot & Sigaud, ICLR 2019) with TD3 (algo 'cemrl'; ignored otherwise).
+
+    Defaults are the authors' (``apourchot/CEM-RL``): ``es_grad.py``'s argument parser
+    (the paper's runs: ``python es_grad.py --env ENV --use_td3``, README) and ``ES.py``
+    class ``sepCEM`` (``tau = 0.95`` is hard-coded there). The code has no per-task table.
+    """
+
+    pop_size: int = 10
+    """Members sampled per generation (es_grad.py --pop_size 10)."""
+    n_grad: int | None = None
+    """Members trained by TD3 gradient steps each generation, the first n_grad samples
+    (es_grad.py --n_grad 5). None = pop_size // 2 (5 at the default size)."""
+    parents: int | None = None
+    """Elites the distribution is refit on (es_grad.py passes parents = pop_size // 2).
+    None = pop_size // 2."""
+    sigma_init: float = 1e-3
+    """Initial variance of every weight, cov = sigma_init (es_grad.py --sigma_init 1e-3;
+    sepCEM uses it as the variance, not the std)."""
+    damp: float = 1e-3
+    """Initial noise added to the refit variance (es_grad.py --damp 1e-3)."""
+    damp_limit: float = 1e-5
+    """Limit the noise decays to (es_grad.py --damp_limit 1e-5)."""
+    damp_tau: float = 0.95
+    """Decay of the noise per generation: damp = tau damp + (1 - tau) damp_limit (sepCEM.tau)."""
+    elitism: bool = False
+    """The last sample is replaced by the previous generation's best member (es_grad.py
+    --elitism, off by default)."""
+    antithetic: bool | None = None
+    """Antithetic sampling (pairs mu +- eps). None = on for an even pop_size, as es_grad.py
+    passes antithetic = not pop_size % 2."""
+    n_episodes: int = 1
+    """Noise-free episodes per fitness evaluation (es_grad.py --n_episodes 1)."""
+
+
+def cemrl_settings(cfg: "RunConfig") -> dict[str, Any]:
+    """Every CEM-RL setting of a run, the None defaults resolved."""
+    c = cfg.cemrl
+    out = {f.name: getattr(c, f.name) for f in fields(c)}
+    half = c.pop_size // 2
+    out["n_grad"] = half if c.n_grad is None else c.n_grad
+    out["parents"] = half if c.parents is None else c.parents
+    out["antithetic"] = (c.pop_size % 2 == 0) if c.antithetic is None else c.antithetic
+    return out
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """One TERL run: the task, the budget and the service around the algorithm."""
 
@@ -176,7 +298,8 @@ class RunConfig:
     """Master seed; every other seed is derived from it."""
     algo: str = "terl"
     """Algorithm: 'terl' (population), 'td3' (single-agent baseline on the same learner),
-    or the RLlib baselines 'ppo' and 'sac'."""
+    the evolutionary baselines 'erl' (ERL, TD3 variant) and 'cemrl' (CEM-RL), or the
+    RLlib baselines 'ppo' and 'sac'."""
     schedule: str = "parallel"
     """'sequential' (Algorithm 1 one evaluation at a time) or 'parallel'."""
     checkpoint_every: int = 50_000
@@ -193,11 +316,17 @@ class RunConfig:
     """Ray resources."""
     rllib: RLlibConfig = field(default_factory=RLlibConfig)
     """RLlib baseline settings (algo 'ppo' / 'sac' only)."""
+    erl: ERLConfig = field(default_factory=ERLConfig)
+    """ERL settings (algo 'erl' only)."""
+    cemrl: CEMRLConfig = field(default_factory=CEMRLConfig)
+    """CEM-RL settings (algo 'cemrl' only)."""
 
 
 SCHEDULES = ("sequential", "parallel")
 TD3_PRECISIONS = ("float32", "bf16")
-ALGOS = ("terl", "td3", "ppo", "sac")
+ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl")
+#: Population methods run by the generation loop (terl_ray.generations).
+GENERATION_ALGOS = ("erl", "cemrl")
 
 
 def _fail(path: str, value: Any, fix: str) -> None:
@@ -287,7 +416,61 @@ def validate(cfg: RunConfig) -> RunConfig:
     if r.stage2_threads is not None and not (isinstance(r.stage2_threads, int) and 1 <= r.stage2_threads <= 256):
         _fail("resources.stage2_threads", r.stage2_threads, "use a thread count >= 1, or null for auto")
     _validate_rllib(cfg.rllib)
+    _validate_erl(cfg.erl)
+    _validate_cemrl(cfg.cemrl)
+    if cfg.algo in GENERATION_ALGOS and t.random_steps:
+        _fail("td3.random_steps", t.random_steps, f"use 0 with algo {cfg.algo!r} (its authors take no random steps)")
     return cfg
+
+
+def _validate_erl(e: ERLConfig) -> None:
+    if e.pop_size < 2:
+        _fail("erl.pop_size", e.pop_size, "use at least 2 EA actors (authors: 10)")
+    if e.elite_fraction is not None and not (0.0 < e.elite_fraction < 1.0 and int(e.elite_fraction * e.pop_size) < e.pop_size):
+        _fail("erl.elite_fraction", e.elite_fraction, "use a fraction in (0, 1) that leaves a non-elite member, or null for the task's value")
+    for name in ("num_evals", "synch_period"):
+        v = getattr(e, name)
+        if v is not None and v < 1:
+            _fail(f"erl.{name}", v, "use a positive integer, or null for the task's value")
+    if e.tournament_size < 1:
+        _fail("erl.tournament_size", e.tournament_size, "use a positive tournament size (authors: 3)")
+    for name in ("crossover_prob", "mutation_prob", "super_mut_prob", "reset_prob", "mut_fraction"):
+        v = getattr(e, name)
+        if not 0.0 <= v <= 1.0:
+            _fail(f"erl.{name}", v, "use a probability in [0, 1]")
+    if e.super_mut_prob + e.reset_prob > 1.0:
+        _fail("erl.reset_prob", e.reset_prob, "make super_mut_prob + reset_prob at most 1")
+    for name in ("mut_strength", "super_mut_strength", "rl_sigma"):
+        if getattr(e, name) < 0:
+            _fail(f"erl.{name}", getattr(e, name), "use a non-negative strength")
+    if not e.weight_clamp > 0:
+        _fail("erl.weight_clamp", e.weight_clamp, "use a positive bound (authors: 1000000)")
+
+
+def _validate_cemrl(c: CEMRLConfig) -> None:
+    if c.pop_size < 2:
+        _fail("cemrl.pop_size", c.pop_size, "use at least 2 members (authors: 10)")
+    if c.n_grad is not None and not 0 <= c.n_grad <= c.pop_size:
+        _fail("cemrl.n_grad", c.n_grad, "use 0..pop_size members trained by gradient steps, or null for pop_size // 2")
+    if c.parents is not None and not 1 <= c.parents <= c.pop_size:
+        _fail("cemrl.parents", c.parents, "use 1..pop_size elites, or null for pop_size // 2")
+    if c.parents is None and c.pop_size // 2 < 1:
+        _fail("cemrl.pop_size", c.pop_size, "use at least 2 members, so pop_size // 2 parents exist")
+    if not c.sigma_init > 0:
+        _fail("cemrl.sigma_init", c.sigma_init, "use a positive initial variance (authors: 1e-3)")
+    for name in ("damp", "damp_limit"):
+        if getattr(c, name) < 0:
+            _fail(f"cemrl.{name}", getattr(c, name), "use a non-negative noise (authors: 1e-3, 1e-5)")
+    if not 0.0 <= c.damp_tau <= 1.0:
+        _fail("cemrl.damp_tau", c.damp_tau, "use a decay in [0, 1] (authors: 0.95)")
+    for name in ("elitism", "antithetic"):
+        v = getattr(c, name)
+        if not (isinstance(v, bool) or (v is None and name == "antithetic")):
+            _fail(f"cemrl.{name}", v, "use true or false" + (", or null for auto" if name == "antithetic" else ""))
+    if c.antithetic and c.pop_size % 2:
+        _fail("cemrl.antithetic", c.antithetic, "antithetic sampling needs an even cemrl.pop_size (or set it false)")
+    if c.n_episodes < 1:
+        _fail("cemrl.n_episodes", c.n_episodes, "use at least 1 episode per evaluation")
 
 
 def _validate_rllib(x: RLlibConfig) -> None:
@@ -443,13 +626,19 @@ def field_help(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "CEMRLConfig",
     "ConfigError",
+    "ERLConfig",
+    "ERL_TASK_DEFAULTS",
+    "GENERATION_ALGOS",
     "PSOConfig",
     "RLlibConfig",
     "ResourceConfig",
     "RunConfig",
     "TD3Config",
     "TERLConfig",
+    "cemrl_settings",
+    "erl_settings",
     "field_help",
     "from_dict",
     "load_yaml",

@@ -384,33 +384,16 @@ class Coordinator:
 
         Returns the checkpoint folder. Older checkpoints beyond ``keep_checkpoints`` go.
         """
-        root = Path(run_dir) / "checkpoints"
-        root.mkdir(parents=True, exist_ok=True)
         t = self.ctrl.t
-        final = root / f"{CHECKPOINT_PREFIX}{t:010d}"
-        tmp = root / f".tmp_{CHECKPOINT_PREFIX}{t:010d}_{os.getpid()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        (tmp / "individuals").mkdir(parents=True)
-        states = self._gather([self.pop.submit(i, "get_state") for i in range(self.pop.n)])
-        for i, blob in enumerate(states):
-            (tmp / "individuals" / f"{i}.pt").write_bytes(blob)
-            self.pop.set_restore_point(i, blob, t)
+        tmp, final = begin_checkpoint(run_dir, t)
+        save_population(tmp, self.pop, self._gather, t)
         self.updates_at_restore_point = list(self.updates_by)
         self._call("buffer", "save", str(tmp / "buffer.npz"))
         if self.velocities is not None:
             np.savez(tmp / "velocities.npz", *self.velocities)
         while self.next_checkpoint_t is not None and self.next_checkpoint_t <= t:
             self.next_checkpoint_t += self.cfg.checkpoint_every
-        st = self.state()
-        (tmp / "coordinator.json").write_text(json.dumps(st))
-        (tmp / "config.json").write_text(json.dumps(to_dict(self.cfg)))
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-        for old in list_checkpoints(run_dir)[: -self.cfg.keep_checkpoints]:
-            shutil.rmtree(old, ignore_errors=True)
-        return final
+        return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
 
     def load_checkpoint(self, ckpt: str | Path) -> None:
         """Restore a state written by :meth:`save_checkpoint` into this coordinator and
@@ -431,13 +414,7 @@ class Coordinator:
         if vel.exists():
             with np.load(vel) as z:
                 self.velocities = [z[f"arr_{i}"] for i in range(len(z.files))]
-        handles = []
-        for i in range(self.pop.n):
-            blob = (ckpt / "individuals" / f"{i}.pt").read_bytes()
-            handles.append(self.pop.submit(i, "set_state", blob))
-            self.pop.set_restore_point(i, blob, self.ctrl.t)
-        handles.append(self.pop.submit("buffer", "load", str(ckpt / "buffer.npz")))
-        self._gather(handles)
+        load_population(ckpt, self.pop, self._gather, self.ctrl.t)
         if self.ctrl.stage == 2:
             self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
         self._pending.append({"kind": "resumed", "t": self.ctrl.t, "checkpoint": ckpt.name})
@@ -446,6 +423,55 @@ class Coordinator:
         c = self.ctrl
         return {"t": c.t, "stage": c.stage, "b": c.b, "e": c.e, "iteration": c.iteration,
                 "B": [_finite(x) for x in c.B], "done": c.done}
+
+
+# The checkpoint folder of any driver of a population (this coordinator, the generation
+# loop of terl_ray.generations): individuals/<i>.pt, buffer.npz, coordinator.json (the
+# driver's state, with "num_events"), config.json, plus the driver's own files.
+
+
+def begin_checkpoint(run_dir: str | Path, t: int) -> tuple[Path, Path]:
+    """A fresh temporary folder for the checkpoint at step ``t``, and its final path."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"{CHECKPOINT_PREFIX}{t:010d}"
+    tmp = root / f".tmp_{CHECKPOINT_PREFIX}{t:010d}_{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "individuals").mkdir(parents=True)
+    return tmp, final
+
+
+def save_population(tmp: Path, pop: Population, gather: Callable[[Sequence[Any]], list[Any]], t: int) -> None:
+    """Every individual's state into ``tmp/individuals/``, each also its restore point."""
+    states = gather([pop.submit(i, "get_state") for i in range(pop.n)])
+    for i, blob in enumerate(states):
+        (tmp / "individuals" / f"{i}.pt").write_bytes(blob)
+        pop.set_restore_point(i, blob, t)
+
+
+def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunConfig) -> Path:
+    """Write the driver's state and the config, move ``tmp`` into place atomically and drop
+    the checkpoints beyond ``keep_checkpoints``. Returns the checkpoint folder."""
+    (tmp / "coordinator.json").write_text(json.dumps(state))
+    (tmp / "config.json").write_text(json.dumps(to_dict(cfg)))
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    for old in list_checkpoints(run_dir)[: -cfg.keep_checkpoints]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def load_population(ckpt: Path, pop: Population, gather: Callable[[Sequence[Any]], list[Any]], t: int) -> None:
+    """Load every individual's state and the buffer from a checkpoint (restore points too)."""
+    handles = []
+    for i in range(pop.n):
+        blob = (ckpt / "individuals" / f"{i}.pt").read_bytes()
+        handles.append(pop.submit(i, "set_state", blob))
+        pop.set_restore_point(i, blob, t)
+    handles.append(pop.submit("buffer", "load", str(ckpt / "buffer.npz")))
+    gather(handles)
 
 
 def list_checkpoints(run_dir: str | Path) -> list[Path]:

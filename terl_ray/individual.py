@@ -108,8 +108,14 @@ class Individual:
 
         ``random_actions`` takes uniform actions instead (spec: optional random_steps).
         """
+        fitness, steps, episode = self._episode(self.cfg.terl.sigma, random_actions)
+        self._store([episode])
+        return fitness, steps
+
+    def _episode(self, sigma: float, random_actions: bool = False) -> tuple[float, int, dict[str, np.ndarray]]:
+        """One episode with Gaussian noise N(0, sigma * max_action) (none when sigma = 0);
+        returns (return, steps, the episode's transitions), nothing stored yet."""
         env, pol = self.env, self.learner
-        sigma = self.cfg.terl.sigma
         obs, _ = env.reset()
         cap = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 100_000
         O = np.empty((cap, self.spec.obs_dim), np.float32)
@@ -135,12 +141,51 @@ class Individual:
             if terminated or truncated:
                 break
         episode = {"obs": O[:steps], "act": A[:steps], "rew": R[:steps], "next_obs": N[:steps], "term": T[:steps]}
+        return fitness, steps, episode
+
+    def _store(self, episodes: list[dict[str, np.ndarray]]) -> None:
+        """Every transition of ``episodes`` to the shared buffer, in one buffer call."""
         if self.buffer is None:
             raise RuntimeError("individual has no replay buffer attached")
-        self._buffer_call("add_episode", episode)
-        self.episodes += 1
-        self.env_steps += steps
-        return fitness, steps
+        batch = episodes[0] if len(episodes) == 1 else {k: np.concatenate([e[k] for e in episodes]) for k in episodes[0]}
+        self._buffer_call("add_episode", batch)
+        self.episodes += len(episodes)
+        self.env_steps += sum(len(e["rew"]) for e in episodes)
+
+    @_busy
+    def rollout(self, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None) -> dict:
+        """Load ``actor`` (a flat vector; None keeps this individual's own), play ``episodes``
+        episodes with noise ``sigma`` (0: noise-free, the EA fitness of ERL and CEM-RL) and
+        store them all in the buffer in one call (so a retried call never stores an episode
+        twice). Returns ``{"fitness": mean return, "returns", "steps": total, "episode_steps"}``."""
+        if actor is not None:
+            self.set_actor(actor)
+        runs = [self._episode(sigma) for _ in range(int(episodes))]
+        self._store([r[2] for r in runs])
+        returns = [float(r[0]) for r in runs]
+        return {"fitness": float(np.mean(returns)), "returns": returns, "steps": int(sum(r[1] for r in runs)),
+                "episode_steps": [int(r[1]) for r in runs]}
+
+    def _sample_chunks(self, num_updates: int):
+        """Batches for ``num_updates`` updates, ``td3.sample_chunk`` at a time (one buffer
+        call each), seeded from this individual's generator as :meth:`train` does."""
+        done, chunk = 0, self.cfg.td3.sample_chunk
+        while done < num_updates:
+            k = min(chunk, num_updates - done)
+            yield self._buffer_call("sample_many", k, self.cfg.td3.batch_size, int(self.rng.integers(0, 2**63 - 1)))
+            done += k
+
+    @_busy
+    def train_shared_critic(self, members: list[np.ndarray], critic_steps: int, actor_steps: int) -> list[np.ndarray]:
+        """CEM-RL's gradient phase on this individual, the holder of the shared critic: for
+        each member in order, ``critic_steps`` critic updates then ``actor_steps`` actor
+        updates from a fresh Adam (``terl_ray.algorithms.cemrl_learner``). Returns the
+        trained members."""
+        from .algorithms.cemrl_learner import train_members
+
+        out, updates = train_members(self.learner, self._sample_chunks, members, critic_steps, actor_steps)
+        self.updates_done += updates
+        return out
 
     @_busy
     def train(self, num_updates: int) -> int:
@@ -194,6 +239,17 @@ class Individual:
                 done = terminated or truncated
             out.append(total)
         return out
+
+    @_busy
+    def test_actor(self, actor: np.ndarray, episodes: int) -> list[float]:
+        """:meth:`test` of the given flat actor (ERL's champion, CEM-RL's mean); this
+        individual's own actor is put back afterwards."""
+        own = self.get_actor()
+        self.set_actor(actor)
+        try:
+            return self.test(episodes)
+        finally:
+            self.set_actor(own)
 
     # ----------------------------------------------------------------- weights
 

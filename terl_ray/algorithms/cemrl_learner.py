@@ -1,0 +1,106 @@
+"""CEM-RL's gradient phase, run inside the individual that holds the shared critic.
+
+``apourchot/CEM-RL`` ``es_grad.py`` (main loop, ``--use_td3``), for each of the first
+``n_grad`` members of a generation, in order:
+
+1. the shared actor is set to the member (``actor.set_params(es_params[i])``) and gets a
+   fresh Adam (``actor.optimizer = torch.optim.Adam(...)``);
+2. ``actor_steps // n_grad`` critic updates (``CriticTD3.update(memory, batch_size, actor,
+   critic_t)``): TD3's clipped double-Q target with target-policy smoothing, where the
+   *target policy is the member's current actor* (``es_grad.py`` passes ``actor``, not
+   ``actor_t``), then a polyak step of the critic target; the critic and its Adam persist
+   over members and generations;
+3. ``actor_steps`` actor updates (``Actor.update``): -Q1(s, pi(s)).mean(), one Adam step
+   each, no policy delay (``--policy_freq`` is parsed but not used there);
+4. the trained weights go back into the population (``es_params[i] = actor.get_params()``).
+
+``actor_steps`` is the number of environment steps of the previous generation.
+
+Here the learner is our :class:`~terl_ray.td3.TD3Learner` (the house's batched twin
+critic and hand-written backward, reused through its module-level functions), so each
+update is TD3's term for term as in ``td3.py`` (target noise scaled by max_action, as in
+sfujim/TD3). The code also polyak-updates an actor target in ``Actor.update``; that
+target is reset to each member and never read (the critic's target uses ``actor``), so
+it is left out.
+
+Why the critic lives on one individual: the phase is sequential by construction (member
+i's critic steps use member i's actor and change the critic member i + 1 trains
+against), so it runs as one remote call on the individual that holds the critic, with the
+members' flat weights sent in that call and returned by it. Batches come from the shared
+buffer ``td3.sample_chunk`` updates at a time. Nothing per step crosses Ray.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Callable, Iterable
+
+import numpy as np
+import torch
+
+from ..td3 import TD3Learner, _actor_grads, _adam, _critic_grads, _target
+
+
+def _amp(learner: TD3Learner):
+    if learner._bf16:
+        return torch.autocast(learner.device.type, dtype=torch.bfloat16), (lambda gs: [g.float() for g in gs])
+    return contextlib.nullcontext(), (lambda gs: gs)
+
+
+def critic_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) -> int:
+    """``CriticTD3.update`` once per batch, the learner's current actor as target policy,
+    then polyak on the critic target only. Returns the number of updates."""
+    cfg = learner.cfg
+    amp, f32 = _amp(learner)
+    tgt = [p.detach() for p in learner.critic_target.parameters()]
+    src = [p.detach() for p in learner.critic.parameters()]
+    done = 0
+    with torch.no_grad(), amp:
+        for batches in chunks:
+            tb = {k: learner._tensor(v) for k, v in batches.items()}
+            x = torch.cat([tb["obs"], tb["act"]], dim=-1)
+            nd = torch.rsub(tb["term"], 1.0).mul_(cfg.discount)
+            n = x.shape[1]
+            for xj, rew, ndj, next_obs in zip(x.unbind(0), tb["rew"].unbind(0), nd.unbind(0), tb["next_obs"].unbind(0)):
+                eps = torch.randn((n, learner.act_dim), generator=learner.gen, device=learner.device)
+                y = _target(learner._a, learner._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
+                            learner._scale, learner._bias, learner._low, learner._high)
+                grads, _ = _critic_grads(learner._c, learner._c_wt, xj, y)
+                learner._critic_adam.step(f32(grads))
+                torch._foreach_lerp_(tgt, src, cfg.tau)
+                done += 1
+    return done
+
+
+def actor_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) -> int:
+    """``Actor.update`` once per batch: an Adam step on -Q1(s, pi(s)).mean()."""
+    amp, f32 = _amp(learner)
+    done = 0
+    with torch.no_grad(), amp:
+        for batches in chunks:
+            obs_all = learner._tensor(batches["obs"])
+            n = obs_all.shape[1]
+            dq = torch.full((n, 1), -1.0 / n, device=learner.device)
+            for obs in obs_all.unbind(0):
+                grads, _ = _actor_grads(learner._a, learner._a_w, learner._q1, learner._q1_wt, learner._q1_wa_t, obs,
+                                        dq, learner._scale, learner._bias)
+                learner._actor_adam.step(f32(grads))
+                done += 1
+    return done
+
+
+def train_members(learner: TD3Learner, sample: Callable[[int], Iterable[dict[str, np.ndarray]]],
+                  members: list[np.ndarray], critic_steps: int, actor_steps: int) -> tuple[list[np.ndarray], int]:
+    """The gradient phase of one generation (module docstring). ``sample(k)`` yields the
+    batches of k updates in chunks. Returns (trained members, updates made)."""
+    if learner.critic is None:
+        raise RuntimeError("this individual released its critic: only the critic holder trains CEM-RL members")
+    out, updates = [], 0
+    for x in members:
+        learner.set_actor_flat(x)
+        learner.actor_opt = _adam(learner.actor.parameters(), learner.cfg.actor_lr, learner.device)  # fresh Adam
+        learner._bind()
+        updates += critic_updates(learner, sample(int(critic_steps)))
+        updates += actor_updates(learner, sample(int(actor_steps)))
+        out.append(learner.get_actor_flat())
+    return out, updates

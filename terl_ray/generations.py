@@ -1,0 +1,328 @@
+"""The generation loop: drives a population method (ERL, CEM-RL) like the coordinator
+drives TERL. No Ray here.
+
+A method (:mod:`terl_ray.algorithms`) decides what happens in a generation; this loop
+carries it out through the coordinator's population interface
+(:class:`~terl_ray.coordinator.Population`: ``submit``/``gather`` on individuals and on
+``"buffer"``), so the same code runs on :class:`~terl_ray.coordinator.LocalPopulation`
+in-process and on :class:`~terl_ray.actors.RayPopulation`, where the calls of one batch
+(e.g. every member's evaluation) run at the same time on their actors. What the method
+may ask is :class:`Ops`: rollouts (evaluations), training, actor weights, any other call
+on one individual.
+
+The loop owns what every method shares, under the project's protocol
+(``ERL-FAMILY-SPEC.md``, "The common protocol"):
+
+- the step count ``t``: every environment step of every rollout, counted as its
+  results come back (test episodes are not);
+- tests: after a generation that crossed one or more multiples of ``terl.test_every``,
+  ``terl.test_episodes`` noise-free episodes of the actor the method deploys (ERL: its
+  champion, CEM-RL: its mean), on individual 0's separate test environment; the record's
+  ``t`` is the step count when the test ran, ``due_t`` the points it stands for; a final
+  test at the end (``final``);
+- the budget: generations run while ``t < total_steps``, so a run ends after the
+  generation that reaches the budget (it may pass it by up to one generation);
+- checkpoints (every ``checkpoint_every`` steps, at the end of the generation that
+  crosses the mark, and at the end) in the coordinator's folder format (its helpers):
+  every individual's state, the buffer, ``coordinator.json`` (this loop's counters with
+  the method's state and RNG) and ``method.npz`` (the method's arrays);
+- the event log: ``algorithm`` (the resolved settings, once), ``generation`` (the
+  method's record), ``test``, ``checkpoint``, ``resumed``, ``restore``.
+
+It has the interface the coordinator actor and ``run.py`` use of a
+:class:`~terl_ray.coordinator.Coordinator` (``run_iteration`` runs one generation,
+``done``, ``finish``, ``checkpoint``, ``checkpoint_due``, ``load_checkpoint``,
+``progress``, ``timing``), so everything around it is shared.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .algorithms import method_class
+from .algorithms.operators import actor_layout
+from .config import GENERATION_ALGOS, RunConfig
+from .coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
+                          commit_checkpoint, load_population, save_population)
+from .envs import check_env
+
+#: The individual whose separate test environment runs every test of a population method.
+TEST_INDIVIDUAL = 0
+
+
+def is_generation_algo(cfg: RunConfig) -> bool:
+    return cfg.algo in GENERATION_ALGOS
+
+
+def population_size(cfg: RunConfig) -> int:
+    """Individuals (actors under Ray) a run needs: TERL's n, or the method's count."""
+    if is_generation_algo(cfg):
+        return int(method_class(cfg.algo).num_individuals(cfg))
+    return int(cfg.terl.pop_size)
+
+
+def population_config(cfg: RunConfig) -> RunConfig:
+    """The config the population is built from: ``terl.pop_size`` is the number of
+    individuals (what ``LocalPopulation`` / ``RayPopulation`` read). Unchanged for TERL."""
+    if not is_generation_algo(cfg):
+        return cfg
+    return replace(cfg, terl=replace(cfg.terl, pop_size=population_size(cfg)))
+
+
+class Rollout(dict):
+    """One evaluation asked by a method: individual, episodes, noise, actor (or None)."""
+
+
+class Ops:
+    """What a method may ask of the population during a generation (see the module doc).
+
+    Every batch of calls is launched at once and then gathered, so under Ray calls on
+    different individuals run at the same time.
+    """
+
+    def __init__(self, loop: "GenerationLoop"):
+        self._loop = loop
+
+    @property
+    def t(self) -> int:
+        """Environment steps of the run so far (all rollouts)."""
+        return self._loop.t
+
+    def buffer_size(self) -> int:
+        """Transitions in the shared buffer: every step taken, up to its capacity."""
+        return min(self._loop.t, int(self._loop.cfg.td3.buffer_capacity))
+
+    @staticmethod
+    def rollout(individual: int, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None) -> Rollout:
+        return Rollout(individual=int(individual), episodes=int(episodes), sigma=float(sigma), actor=actor)
+
+    def rollouts(self, jobs: Sequence[Rollout]) -> list[dict]:
+        """Run every rollout at once (``Individual.rollout``); their steps count toward t."""
+        pop = self._loop.pop
+        res = self._loop._gather([pop.submit(j["individual"], "rollout", j["episodes"], j["sigma"], j["actor"])
+                                  for j in jobs])
+        self._loop.t += sum(int(r["steps"]) for r in res)
+        return res
+
+    def train(self, individual: int, updates: int) -> int:
+        """``updates`` TD3 updates of ``individual``'s learner on the shared buffer."""
+        return int(self.call(individual, "train", int(updates)))
+
+    def get_actor(self, individual: int) -> np.ndarray:
+        return self.call(individual, "get_actor")
+
+    def get_actors(self, individuals: Iterable[int]) -> list[np.ndarray]:
+        return self.call_all(individuals, "get_actor")
+
+    def call(self, individual: int, method: str, *args: Any) -> Any:
+        return self._loop._gather([self._loop.pop.submit(int(individual), method, *args)])[0]
+
+    def call_all(self, individuals: Iterable[int], method: str, *args: Any) -> list[Any]:
+        pop = self._loop.pop
+        return self._loop._gather([pop.submit(int(i), method, *args) for i in individuals])
+
+
+class GenerationLoop:
+    """Runs a population method (``cfg.algo`` in ``GENERATION_ALGOS``) over a
+    :class:`~terl_ray.coordinator.Population` built from :func:`population_config`.
+
+    Args:
+        cfg: validated run config.
+        population: in-process or Ray population with :func:`population_size` individuals.
+        sinks: callables receiving every event as it is emitted.
+    """
+
+    def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()):
+        if not is_generation_algo(cfg):
+            raise ValueError(f"algo {cfg.algo!r} is not a population method of the generation loop")
+        self.cfg = cfg
+        self.pop = population
+        self.sinks = list(sinks)
+        if population.n != population_size(cfg):
+            raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
+        spec = check_env(cfg.env)
+        self.method = method_class(cfg.algo)(cfg, actor_layout(spec.obs_dim, spec.act_dim, cfg.td3.hidden_sizes))
+        self.ops = Ops(self)
+        self.t = 0
+        self.started = False
+        self.num_events = 0
+        self.num_tests = 0
+        self.last_test_t = -1
+        self.next_test_t = int(cfg.terl.test_every)
+        self.next_checkpoint_t = cfg.checkpoint_every if cfg.checkpoint_every else None
+        self.elapsed_before = 0.0
+        self._t0 = time.perf_counter()
+        self.timing = {"active_s": 0.0, "wait_s": 0.0}
+        self.b_threads: int | None = None  # TERL's stage-2 threads; no such stage here
+        self._pending: list[Event] = []
+        self._restores: list[Event] = []
+
+    # ------------------------------------------------------------------ events
+
+    def wall_time(self) -> float:
+        return self.elapsed_before + (time.perf_counter() - self._t0)
+
+    def emit(self, rec: Event, out: list[Event]) -> None:
+        rec = dict(rec)
+        rec["wall_time"] = round(self.wall_time(), 4)
+        self.num_events += 1
+        out.append(rec)
+        for s in self.sinks:
+            s(rec)
+
+    def _gather(self, handles: Sequence[Any]) -> list[Any]:
+        t = time.perf_counter()
+        res = self.pop.gather(handles)
+        self.timing["wait_s"] += time.perf_counter() - t
+        for r in self.pop.restored():
+            self._restores.append({"kind": "restore", "t": self.t, **r})
+        return res
+
+    def _flush(self, ev: list[Event]) -> None:
+        for rec in self._pending + self._restores:
+            self.emit(rec, ev)
+        self._pending, self._restores = [], []
+
+    # ------------------------------------------------------------------ run
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.cfg.total_steps
+
+    def run(self, until_t: int | None = None, run_dir: str | Path | None = None) -> list[Event]:
+        """Generations until the budget (or ``until_t``); checkpoints in ``run_dir``."""
+        events: list[Event] = []
+        while not self.done and (until_t is None or self.t < until_t):
+            events.extend(self.run_iteration())
+            if run_dir is not None and self.checkpoint_due() and not self.done:
+                events.extend(self.checkpoint(run_dir))
+        if self.done:
+            events.extend(self.finish())
+            if run_dir is not None:
+                events.extend(self.checkpoint(run_dir))
+        return events
+
+    def run_iteration(self) -> list[Event]:
+        """One generation (the coordinator's name, so the Ray driver runs either)."""
+        t = time.perf_counter()
+        try:
+            ev: list[Event] = []
+            self._flush(ev)
+            if not self.started:
+                for rec in self.method.start(self.ops):
+                    self.emit({**rec, "t": self.t}, ev)
+                self.started = True
+            rec = self.method.run_generation(self.ops)
+            self.emit(rec, ev)
+            due = []
+            while self.t >= self.next_test_t:
+                due.append(self.next_test_t)
+                self.next_test_t += self.cfg.terl.test_every
+            if due:
+                self._test(ev, due=due)
+            self._flush(ev)
+            return ev
+        finally:
+            self.timing["active_s"] += time.perf_counter() - t
+
+    def _test(self, ev: list[Event], final: bool = False, due: Sequence[int] = ()) -> None:
+        """Noise-free episodes of the deployed actor on the test env (steps not counted)."""
+        what, index, actor = self.method.deployed()
+        returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor, self.cfg.terl.test_episodes)]
+        rec = {"kind": "test", "t": self.t, "stage": 1, "individual": int(index), "actor": what,
+               "generation": self.method.generation - 1, "returns": returns,
+               "return_mean": float(np.mean(returns))}
+        if due:
+            rec["due_t"] = [int(x) for x in due]
+        if final:
+            rec["final"] = True
+        self.num_tests += 1
+        self.last_test_t = self.t
+        self.emit(rec, ev)
+
+    def finish(self) -> list[Event]:
+        """A final test at the last step, unless one was just taken there."""
+        ev: list[Event] = []
+        self._flush(ev)
+        if self.last_test_t != self.t and self.method.generation > 0:
+            self._test(ev, final=True)
+        return ev
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def checkpoint_due(self) -> bool:
+        return self.next_checkpoint_t is not None and self.t >= self.next_checkpoint_t
+
+    def checkpoint(self, run_dir: str | Path) -> list[Event]:
+        """Emit a ``checkpoint`` event, sync the sinks that can (the event log), save."""
+        ev: list[Event] = []
+        path = Path(run_dir) / "checkpoints" / f"step_{self.t:010d}"
+        self.emit({"kind": "checkpoint", "t": self.t, "path": str(path.relative_to(run_dir))}, ev)
+        for s in self.sinks:
+            if hasattr(s, "sync"):
+                s.sync()
+        self.save_checkpoint(run_dir)
+        return ev
+
+    def state(self) -> dict:
+        mst, _ = self.method.state()
+        return {"algo": self.cfg.algo, "t": self.t, "started": self.started, "num_events": self.num_events,
+                "num_tests": self.num_tests, "last_test_t": self.last_test_t, "next_test_t": self.next_test_t,
+                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), "method": mst}
+
+    def save_checkpoint(self, run_dir: str | Path) -> Path:
+        """The whole run state to ``run_dir/checkpoints/step_<t>/`` (coordinator's format)."""
+        tmp, final = begin_checkpoint(run_dir, self.t)
+        save_population(tmp, self.pop, self._gather, self.t)
+        self._gather([self.pop.submit("buffer", "save", str(tmp / "buffer.npz"))])
+        _, arrays = self.method.state()
+        np.savez(tmp / "method.npz", **arrays)
+        while self.next_checkpoint_t is not None and self.next_checkpoint_t <= self.t:
+            self.next_checkpoint_t += self.cfg.checkpoint_every
+        return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
+
+    def load_checkpoint(self, ckpt: str | Path) -> None:
+        """Restore a state written by :meth:`save_checkpoint` (same config)."""
+        ckpt = Path(ckpt)
+        st = json.loads((ckpt / "coordinator.json").read_text())
+        if st.get("algo") != self.cfg.algo:
+            raise ValueError(f"{ckpt} holds a {st.get('algo')!r} run, not {self.cfg.algo!r}")
+        self.t, self.started = int(st["t"]), bool(st["started"])
+        self.num_events, self.num_tests = int(st["num_events"]), int(st["num_tests"])
+        self.last_test_t, self.next_test_t = int(st["last_test_t"]), int(st["next_test_t"])
+        self.next_checkpoint_t = st["next_checkpoint_t"]
+        self.elapsed_before = float(st["elapsed"])
+        self._t0 = time.perf_counter()
+        with np.load(ckpt / "method.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        self.method.load_state(st["method"], arrays)
+        load_population(ckpt, self.pop, self._gather, self.t)
+        self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name})
+
+    def progress(self) -> dict:
+        return {"t": self.t, "stage": f"generation {self.method.generation}", "generation": self.method.generation,
+                "done": self.done}
+
+
+def make_driver(cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()) -> Coordinator | GenerationLoop:
+    """The driver of a run: TERL's coordinator (terl, td3) or the generation loop."""
+    if is_generation_algo(cfg):
+        return GenerationLoop(cfg, population, sinks)
+    return Coordinator(cfg, population, sinks)
+
+
+def run_generations_local(cfg: RunConfig, sinks: Iterable[Sink] = (), until_t: int | None = None,
+                          run_dir: str | Path | None = None) -> tuple[GenerationLoop, list[Event]]:
+    """Run a population method fully in this process (no Ray)."""
+    loop = GenerationLoop(cfg, LocalPopulation(population_config(cfg)), sinks)
+    return loop, loop.run(until_t=until_t, run_dir=run_dir)
+
+
+__all__ = ["GenerationLoop", "Ops", "TEST_INDIVIDUAL", "make_driver", "population_config", "population_size",
+           "run_generations_local"]
