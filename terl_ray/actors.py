@@ -23,7 +23,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from .buffer_actor import BufferActor
 from .config import RunConfig
-from .coordinator import Coordinator, Event
+from .coordinator import Event
 from .envs import check_env
 from .individual import Individual
 from .procinfo import peak_rss_mib
@@ -316,7 +316,9 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 
 @ray.remote(max_restarts=0)
 class CoordinatorActor:
-    """Runs the core :class:`Coordinator` next to the buffer; returns events in chunks.
+    """Runs the core :class:`~terl_ray.coordinator.Coordinator` (TERL, TD3) or the
+    :class:`~terl_ray.generations.GenerationLoop` (ERL, CEM-RL) next to the buffer;
+    returns events in chunks.
 
     The coordinator writes ``events.jsonl`` itself, as each event is emitted, and syncs
     it before every checkpoint: the log and the checkpoints come from one process, in
@@ -341,9 +343,13 @@ class CoordinatorActor:
         self.buffer = BufferActor.options(
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
-        self.pop = RayPopulation(cfg, self.buffer, scheduling=scheduling)
+        # TERL's coordinator, or the generation loop of a population method (erl, cemrl),
+        # whose individuals are counted by generations.population_config.
+        from .generations import make_driver, population_config
+
+        self.pop = RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling)
         self.log = EventLog(Path(run_dir) / "events.jsonl")
-        self.coord = Coordinator(cfg, self.pop, sinks=[self.log, *sinks])
+        self.coord = make_driver(cfg, self.pop, sinks=[self.log, *sinks])
         if resume_from is not None:
             self.coord.load_checkpoint(resume_from)
         self._t0 = time.perf_counter()

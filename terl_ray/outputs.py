@@ -209,7 +209,7 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
         "env": cfg.env,
         "algo": cfg.algo,
         "seed": cfg.seed,
-        "pop_size": cfg.terl.pop_size,
+        "pop_size": getattr(cfg, cfg.algo).pop_size if cfg.algo in ("erl", "cemrl") else cfg.terl.pop_size,
         "ratio": cfg.terl.ratio,
         "schedule": cfg.schedule,
         "total_steps": t,

@@ -58,6 +58,10 @@ PAPER_TABLE2 = {
     "Pendulum": {"terl": (-148, 18), "td3": (-153, 24), "ppo": (-937, 156)},
 }
 
+#: The evolutionary baselines, in the order of the paper's Table 2 (ERL, PDERL, ERL-Re2),
+#: then CEM-RL (compared in the paper's related work, not in its table).
+EVOLUTIONARY = ("erl", "pderl", "erl-re2", "cemrl")
+
 #: Fixed colours so one algorithm has one colour in every figure.
 _COLOURS = {
     "terl": "tab:red",
@@ -66,11 +70,13 @@ _COLOURS = {
     "sac": "tab:purple",
     "exploration-only": "tab:orange",
     "exploitation-only": "tab:cyan",
+    "erl": "sienna",
+    "cemrl": "darkviolet",
 }
 _SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "gold", "navy", "teal", "maroon"]
 
 #: Display names.
-_LABELS = {"terl": "TERL", "td3": "TD3", "ppo": "PPO", "sac": "SAC",
+_LABELS = {"terl": "TERL", "td3": "TD3", "ppo": "PPO", "sac": "SAC", "erl": "ERL (TD3)", "cemrl": "CEM-RL",
            "exploration-only": "exploration only", "exploitation-only": "exploitation only"}
 
 FILES = {
@@ -106,9 +112,11 @@ def env_order(envs: Sequence[str]) -> list[str]:
 
 
 def variant_order(variants: Sequence[str]) -> list[str]:
-    """TERL first, then its other ratios, the ablations, TD3, PPO, SAC, anything else."""
+    """TERL first, then its other ratios, the ablations, the evolutionary baselines in the
+    paper's Table 2 order (ERL, PDERL, ERL-Re2; then CEM-RL, not in the paper), TD3, PPO,
+    SAC, anything else."""
     first = ["terl"]
-    fixed_after = list(ABLATIONS) + ["td3", "ppo", "sac"]
+    fixed_after = list(ABLATIONS) + list(EVOLUTIONARY) + ["td3", "ppo", "sac"]
     vs = sorted(set(variants))
     ratios = sorted((v for v in vs if v.startswith("ratio=")), key=lambda v: float(v.split("=", 1)[1]))
     rest = [v for v in vs if v not in first + fixed_after and v not in ratios]

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, RunConfig, from_dict, load_yaml, merge, run_config, to_dict
+from .config import GENERATION_ALGOS, ConfigError, RunConfig, from_dict, load_yaml, merge, run_config, to_dict
 from .envs import check_env
 
 #: Presets the CLI starts from when no --config is given (flags override them).
@@ -42,9 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run TERL (Two-stage Evolutionary RL) as a Ray population service.",
     )
     p.add_argument("--env", help="gymnasium id with a Box action space (quick preset: Pendulum-v1)")
-    p.add_argument("--algo", choices=["terl", "td3"], help="terl (default) or the td3 single-agent baseline")
+    p.add_argument("--algo", choices=["terl", "td3", "erl", "cemrl"],
+                   help="terl (default), the td3 single-agent baseline, or the evolutionary baselines "
+                        "erl (ERL, TD3 variant) and cemrl (CEM-RL)")
     p.add_argument("--total-steps", type=int, help="total environment steps of all individuals")
-    p.add_argument("--pop-size", type=int, help="population size n (default 5)")
+    p.add_argument("--pop-size", type=int, help="population size n (default 5; erl/cemrl: erl.pop_size / "
+                   "cemrl.pop_size, default 10)")
     p.add_argument("--seed", type=int, help="master seed (default 0)")
     p.add_argument("--ratio", type=float, help="exploration ratio in [0, 1] (default 0.25)")
     p.add_argument("--schedule", choices=["sequential", "parallel"], help="default parallel")
@@ -93,6 +96,11 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     overrides = {k: v for k, v in flags.items() if v is not None}
     overrides.update(_parse_set(args.set))
     cfg = run_config(merge({}, base), **overrides)
+    if cfg.algo in GENERATION_ALGOS and args.pop_size is not None:
+        # --pop-size of a population method is its own population size.
+        overrides.pop("terl.pop_size", None)
+        overrides.setdefault(f"{cfg.algo}.pop_size", args.pop_size)
+        cfg = run_config(merge({}, base), **overrides)
     if cfg.algo == "td3":
         # The TD3 baseline is one individual that always trains: n = 1, and ratio 1.0 keeps
         # it in stage 1 (no stage switch in its log), as the Tune grids do. With one

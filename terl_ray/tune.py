@@ -31,13 +31,16 @@ DEFAULT_STORAGE = "runs/tune"
 
 
 def trial_bundles(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]:
-    """Placement-group bundles of one trial: its driver, then one per individual."""
+    """Placement-group bundles of one trial: its driver, then one per individual (a
+    population method's count: generations.population_size)."""
+    from .generations import population_size
+
     cfg = from_dict(RunConfig, run)
     ind: dict[str, float] = {"CPU": float(cfg.resources.cpus_per_individual or 1.0)}
     if cfg.resources.gpus_per_individual:
         ind["GPU"] = float(cfg.resources.gpus_per_individual)
     driver = {"CPU": float(cpus_driver) + float(cfg.resources.cpus_buffer)}
-    return [driver] + [dict(ind) for _ in range(cfg.terl.pop_size)]
+    return [driver] + [dict(ind) for _ in range(population_size(cfg))]
 
 
 def _metrics(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
@@ -121,7 +124,7 @@ def trial_reporter():
 
 
 def terl_trainable(config: dict) -> None:
-    """The Tune function trainable: one TERL (or TD3) run per trial."""
+    """The Tune function trainable: one TERL (or TD3, ERL, CEM-RL) run per trial."""
     import ray
     from ray import tune
     from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
@@ -181,7 +184,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
 
 def trial_trainable(config: dict) -> None:
     """The Tune function trainable of every grid, chosen per trial by ``config["run"]["algo"]``:
-    terl/td3 trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
+    terl/td3/erl/cemrl trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
     (:func:`terl_ray.baselines.rllib.rllib_trainable`). So one grid may mix them."""
     from .baselines import RLLIB_ALGOS
 

@@ -179,7 +179,8 @@ def erl_mutate(x: np.ndarray, layout: Layout, rng: np.random.Generator,
             continue
         if not rng.random() < prob:
             continue
-        count = int(rng.integers(int(math.ceil(p.fraction * w.size))))
+        bound = int(math.ceil(p.fraction * w.size))
+        count = int(rng.integers(bound)) if bound > 0 else 0
         rows = rng.integers(w.shape[0], size=count)
         cols = rng.integers(w.shape[1], size=count)
         u = rng.random(count)
