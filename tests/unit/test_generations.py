@@ -1,0 +1,263 @@
+"""ERL and CEM-RL in process (no Ray): generation logs replayed by the independent
+checkers, determinism, checkpoint + resume equal to a straight run, config and CLI.
+
+Budgets are tiny: Pendulum-v1 (200-step episodes), 32-32 networks, populations of 4."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from terl_ray.config import ConfigError, cemrl_settings, erl_settings, run_config
+from terl_ray.coordinator import LocalPopulation, list_checkpoints
+from terl_ray.generations import GenerationLoop, population_config, population_size, run_generations_local
+
+from .replay_cemrl import check_cemrl_log
+from .replay_erl import check_erl_log
+from .replay_protocol import ReplayError
+
+BASE = {
+    "env": "Pendulum-v1",
+    "total_steps": 3000,
+    "seed": 0,
+    "checkpoint_every": 1000,
+    "keep_checkpoints": 5,
+    "td3": {"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32, "buffer_capacity": 100_000},
+    "terl": {"test_every": 700, "test_episodes": 2},
+}
+
+
+def cfg_of(algo, **over):
+    return run_config({**BASE, "algo": algo}, **over)
+
+
+def strip(events):
+    return [{k: v for k, v in e.items() if k != "wall_time"} for e in events
+            if e["kind"] not in ("checkpoint", "resumed")]
+
+
+def replay_erl(events, cfg, complete=True):
+    s = erl_settings(cfg)
+    return check_erl_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
+                         s["tournament_size"], cfg.td3.learning_starts, cfg.td3.buffer_capacity, cfg.total_steps,
+                         cfg.terl.test_every, complete=complete)
+
+
+def replay_cemrl(events, cfg, complete=True):
+    s = cemrl_settings(cfg)
+    return check_cemrl_log(events, s["pop_size"], s["n_grad"], s["parents"], s["damp"], s["damp_limit"],
+                           s["damp_tau"], s["antithetic"], s["elitism"], cfg.td3.learning_starts, cfg.total_steps,
+                           cfg.terl.test_every, s["n_episodes"], complete=complete)
+
+
+ERL_OVER = {"erl.pop_size": 4, "erl.synch_period": 2}
+CEM_OVER = {"cemrl.pop_size": 4}
+
+
+@pytest.fixture(scope="module")
+def erl_run(tmp_path_factory):
+    cfg = cfg_of("erl", **ERL_OVER)
+    d = tmp_path_factory.mktemp("erl")
+    loop, ev = run_generations_local(cfg, run_dir=d)
+    return cfg, loop, ev, d
+
+
+@pytest.fixture(scope="module")
+def cem_run(tmp_path_factory):
+    cfg = cfg_of("cemrl", **CEM_OVER)
+    d = tmp_path_factory.mktemp("cem")
+    loop, ev = run_generations_local(cfg, run_dir=d)
+    return cfg, loop, ev, d
+
+
+# --------------------------------------------------------------------------- replays
+
+
+def test_erl_log_replays(erl_run):
+    cfg, loop, ev, _ = erl_run
+    out = replay_erl(ev, cfg)
+    # 4 members x 1 episode + the RL episode = 1,000 steps a generation; 3 generations.
+    assert out["generations"] == 3 and out["t"] == 3000 == loop.t
+    assert out["injections"] == 1  # num_games 5, 10, 15: a multiple of 2 at generation 1
+    assert out["updates"] == 3000  # learning from t > 400: every step of every generation
+    gens = [e for e in ev if e["kind"] == "generation"]
+    assert [g["injected"] is not None for g in gens] == [False, True, False]
+    tests = [e for e in ev if e["kind"] == "test"]
+    assert [(e["t"], e.get("due_t")) for e in tests] == [(1000, [700]), (2000, [1400]), (3000, [2100, 2800])]
+    json.dumps(ev)  # plain JSON
+
+
+def test_erl_per_task_settings_replay():
+    cfg = cfg_of("erl", **{"env": "Pendulum-v1", "erl.pop_size": 4, "erl.num_evals": 2, "erl.elite_fraction": 0.5,
+                           "erl.synch_period": 1, "total_steps": 2000, "checkpoint_every": 0})
+    loop, ev = run_generations_local(cfg)
+    out = replay_erl(ev, cfg)
+    assert out["generations"] == 2 and out["injections"] == 2  # 4 x 2 x 200 + 200 = 1,800 steps a generation
+    g = [e for e in ev if e["kind"] == "generation"][0]
+    assert len(g["elites"]) == 2 and all(len(r) == 2 for r in g["member_returns"])
+
+
+def test_cemrl_log_replays(cem_run):
+    cfg, loop, ev, _ = cem_run
+    out = replay_cemrl(ev, cfg)
+    # 4 members x 200 steps = 800 a generation: generations end at 800, 1600, 2400, 3200.
+    assert out["generations"] == 4 and loop.t == 3200
+    assert out["trained_generations"] == 3  # from t_start = 800 > 400
+    gens = [e for e in ev if e["kind"] == "generation"]
+    assert gens[1]["actor_steps_each"] == 800 and gens[1]["critic_steps_each"] == 400
+    tests = [e for e in ev if e["kind"] == "test"]
+    assert all(e["actor"] == "mu" and e["individual"] == -1 for e in tests)
+    assert [(e["t"], e.get("due_t")) for e in tests] == [(800, [700]), (1600, [1400]), (2400, [2100]),
+                                                         (3200, [2800])]
+
+
+def test_cemrl_elitism_odd_population_replays():
+    cfg = cfg_of("cemrl", **{"cemrl.pop_size": 3, "cemrl.elitism": True, "cemrl.n_grad": 1, "total_steps": 1800,
+                             "checkpoint_every": 0})
+    loop, ev = run_generations_local(cfg)
+    replay_cemrl(ev, cfg)
+    assert cemrl_settings(cfg)["antithetic"] is False
+
+
+def test_replay_catches_a_tampered_log(erl_run, cem_run):
+    cfg, _, ev, _ = erl_run
+    bad = [dict(e) for e in ev]
+    g = next(e for e in bad if e["kind"] == "generation")
+    g["elites"] = list(reversed(g["rank"]))[:1]
+    with pytest.raises(ReplayError, match="elites"):
+        replay_erl(bad, cfg)
+    bad = [dict(e) for e in ev]
+    g = [e for e in bad if e["kind"] == "generation"][1]
+    g["digests_epoch"] = list(g["digests_epoch"])
+    g["digests_epoch"][g["new_elites"][0]] = "0" * 16
+    with pytest.raises(ReplayError):
+        replay_erl(bad, cfg)
+    bad = [dict(e) for e in ev]
+    g = [e for e in bad if e["kind"] == "generation"][1]
+    g["t"] += 1
+    with pytest.raises(ReplayError, match="t_start"):
+        replay_erl(bad, cfg)
+    ccfg, _, cev, _ = cem_run
+    bad = [dict(e) for e in cev]
+    g = [e for e in bad if e["kind"] == "generation"][2]
+    g["critic_steps_each"] += 1
+    with pytest.raises(ReplayError, match="critic steps"):
+        replay_cemrl(bad, ccfg)
+
+
+# --------------------------------------------------------------------------- determinism, resume
+
+
+@pytest.mark.parametrize("algo,over,fixture", [("erl", ERL_OVER, "erl_run"), ("cemrl", CEM_OVER, "cem_run")])
+def test_same_seed_same_log(algo, over, fixture, request):
+    cfg, _, ev, _ = request.getfixturevalue(fixture)
+    _, again = run_generations_local(cfg, until_t=1)
+    n = len(strip(again))
+    assert strip(again) == strip(ev)[:n]
+    _, other = run_generations_local(cfg_of(algo, **{**over, "seed": 1}), until_t=1)
+    f0 = next(e for e in ev if e["kind"] == "generation")["fitness"]
+    f1 = next(e for e in other if e["kind"] == "generation")["fitness"]
+    assert f0 != f1
+
+
+@pytest.mark.parametrize("fixture", ["erl_run", "cem_run"])
+def test_resume_from_checkpoint_equals_straight_run(fixture, request, tmp_path):
+    cfg, _, ev, run_dir = request.getfixturevalue(fixture)
+    ckpts = list_checkpoints(run_dir)
+    assert len(ckpts) >= 3
+    ckpt = ckpts[0]  # the first one, mid-run
+    st = json.loads((ckpt / "coordinator.json").read_text())
+    assert 0 < st["t"] < cfg.total_steps and (ckpt / "method.npz").is_file() and (ckpt / "buffer.npz").is_file()
+    loop = GenerationLoop(cfg, LocalPopulation(population_config(cfg)))
+    loop.load_checkpoint(ckpt)
+    rest = loop.run()
+    assert rest[0]["kind"] == "resumed" and rest[0]["t"] == st["t"]
+    straight = strip(ev)
+    assert strip(rest) == straight[len(straight) - len(strip(rest)):]
+    assert ev[st["num_events"] - 1]["kind"] == "checkpoint"  # the checkpoint counts the events up to its own
+
+
+# --------------------------------------------------------------------------- config, CLI, sizes
+
+
+def test_population_sizes_and_roles():
+    assert population_size(cfg_of("erl")) == 11 and population_size(cfg_of("cemrl")) == 10
+    assert population_size(cfg_of("terl")) == 5
+    assert population_config(cfg_of("erl", **ERL_OVER)).terl.pop_size == 5
+    assert population_config(cfg_of("terl")) == cfg_of("terl")
+
+
+def test_authors_per_task_defaults():
+    s = erl_settings(run_config({"algo": "erl", "env": "Hopper-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.3, 5, 1)
+    s = erl_settings(run_config({"algo": "erl", "env": "Walker2d-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.2, 3, 10)
+    s = erl_settings(run_config({"algo": "erl", "env": "Ant-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.3, 1, 1)
+    s = erl_settings(run_config({"algo": "erl", "env": "Reacher-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.2, 5, 10)
+    s = erl_settings(run_config({"algo": "erl", "env": "HalfCheetah-v5", "erl": {"num_evals": 2}}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.1, 2, 10)
+    assert (s["pop_size"], s["tournament_size"], s["crossover_prob"], s["mutation_prob"]) == (10, 3, 0.0, 0.9)
+    assert (s["mut_strength"], s["mut_fraction"], s["super_mut_strength"], s["super_mut_prob"], s["reset_prob"],
+            s["weight_clamp"]) == (0.05, 0.1, 10.0, 0.05, 0.05, 1e6)
+    c = cemrl_settings(run_config({"algo": "cemrl"}))
+    assert (c["pop_size"], c["n_grad"], c["parents"], c["sigma_init"], c["damp"], c["damp_limit"], c["damp_tau"],
+            c["elitism"], c["antithetic"], c["n_episodes"]) == (10, 5, 5, 1e-3, 1e-3, 1e-5, 0.95, False, True, 1)
+
+
+@pytest.mark.parametrize("over,field", [
+    ({"erl.pop_size": 1}, "erl.pop_size"),
+    ({"erl.elite_fraction": 0.0}, "erl.elite_fraction"),
+    ({"erl.num_evals": 0}, "erl.num_evals"),
+    ({"erl.mutation_prob": 1.5}, "erl.mutation_prob"),
+    ({"erl.super_mut_prob": 0.6, "erl.reset_prob": 0.6}, "erl.reset_prob"),
+    ({"cemrl.pop_size": 5, "cemrl.antithetic": True}, "cemrl.antithetic"),
+    ({"cemrl.n_grad": 11}, "cemrl.n_grad"),
+    ({"cemrl.sigma_init": 0.0}, "cemrl.sigma_init"),
+    ({"cemrl.damp_tau": 2.0}, "cemrl.damp_tau"),
+    ({"algo": "erl", "td3.random_steps": 100}, "td3.random_steps"),
+])
+def test_validation_names_the_field(over, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        run_config(over)
+
+
+def test_cli_pop_size_goes_to_the_method(tmp_path):
+    from terl_ray.run import build_parser, resolve_config
+
+    cfg = resolve_config(build_parser().parse_args(["--algo", "erl", "--pop-size", "4"]))
+    assert cfg.erl.pop_size == 4 and cfg.terl.pop_size == 5
+    cfg = resolve_config(build_parser().parse_args(["--algo", "cemrl", "--pop-size", "6"]))
+    assert cfg.cemrl.pop_size == 6
+    cfg = resolve_config(build_parser().parse_args(["--pop-size", "3"]))
+    assert cfg.terl.pop_size == 3 and cfg.algo == "terl"
+
+
+def test_tune_bundles_count_the_methods_individuals():
+    from terl_ray.config import to_dict
+    from terl_ray.tune import trial_bundles
+
+    assert len(trial_bundles(to_dict(cfg_of("erl", **ERL_OVER)))) == 1 + 5
+    assert len(trial_bundles(to_dict(cfg_of("cemrl", **CEM_OVER)))) == 1 + 4
+
+
+def test_report_shows_erl_and_cemrl_columns(erl_run, cem_run, tmp_path):
+    from terl_ray.outputs import finish_run, write_config, write_tests_csv
+    from terl_ray.report import build, label, variant_order
+
+    for cfg, _, ev, _ in (erl_run, cem_run):
+        d = tmp_path / cfg.algo
+        d.mkdir()
+        write_config(d, cfg)
+        write_tests_csv(d, ev)
+        finish_run(d, cfg, ev, 1.0)
+    rep = build(tmp_path)
+    header = rep.table_md.splitlines()[0]
+    assert "ERL (TD3)" in header and "CEM-RL" in header
+    assert variant_order(["td3", "cemrl", "terl", "erl", "ppo"]) == ["terl", "erl", "cemrl", "td3", "ppo"]
+    assert label("erl") == "ERL (TD3)" and label("cemrl") == "CEM-RL"
+    assert rep.figures["fig3"] is not None
+    assert set(rep.runs["pop_size"]) == {4.0}
