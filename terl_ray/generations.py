@@ -232,19 +232,22 @@ class GenerationLoop:
             self.timing["active_s"] += time.perf_counter() - t
 
     def _test(self, ev: list[Event], final: bool = False, due: Sequence[int] = ()) -> None:
-        """Noise-free episodes of the deployed actor on the test env (steps not counted)."""
-        what, index, actor = self.method.deployed()
-        returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor, self.cfg.terl.test_episodes)]
-        rec = {"kind": "test", "t": self.t, "stage": 1, "individual": int(index), "actor": what,
-               "generation": self.method.generation - 1, "returns": returns,
-               "return_mean": float(np.mean(returns))}
-        if due:
-            rec["due_t"] = [int(x) for x in due]
-        if final:
-            rec["final"] = True
-        self.num_tests += 1
+        """Noise-free episodes of each deployed actor on the test env (steps not counted):
+        one ``test`` record per actor the method deploys (ERL and CEM-RL deploy one; a
+        method that reports the better of two, like ERL-Re2, deploys both)."""
+        for what, index, actor in self.method.deployed():
+            returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor,
+                                                       self.cfg.terl.test_episodes)]
+            rec = {"kind": "test", "t": self.t, "stage": 1, "individual": int(index), "actor": what,
+                   "generation": self.method.generation - 1, "returns": returns,
+                   "return_mean": float(np.mean(returns))}
+            if due:
+                rec["due_t"] = [int(x) for x in due]
+            if final:
+                rec["final"] = True
+            self.num_tests += 1
+            self.emit(rec, ev)
         self.last_test_t = self.t
-        self.emit(rec, ev)
 
     def finish(self) -> list[Event]:
         """A final test at the last step, unless one was just taken there."""

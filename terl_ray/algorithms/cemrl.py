@@ -158,9 +158,9 @@ class CEMRL:
         self.generation += 1
         return rec
 
-    def deployed(self) -> tuple[str, int, np.ndarray]:
+    def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the mean actor mu (individual -1: no member)."""
-        return "mu", -1, self.mu.astype(np.float32)
+        return [("mu", -1, self.mu.astype(np.float32))]
 
     # ------------------------------------------------------------------ checkpoints
 

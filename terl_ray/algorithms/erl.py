@@ -139,12 +139,12 @@ class ERL:
         self.generation += 1
         return rec
 
-    def deployed(self) -> tuple[str, int, np.ndarray]:
+    def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the fittest EA actor of the last generation (its weights
         as they were evaluated)."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
-        return "champion", int(self.champion_index), self.champion
+        return [("champion", int(self.champion_index), self.champion)]
 
     # ------------------------------------------------------------------ checkpoints
 
