@@ -261,3 +261,29 @@ def test_report_shows_erl_and_cemrl_columns(erl_run, cem_run, tmp_path):
     assert label("erl") == "ERL (TD3)" and label("cemrl") == "CEM-RL"
     assert rep.figures["fig3"] is not None
     assert set(rep.runs["pop_size"]) == {4.0}
+
+
+def test_method_configs_document_every_field():
+    from dataclasses import fields
+
+    from terl_ray.config import CEMRLConfig, ERLConfig, field_help
+
+    for cls, src in ((ERLConfig, "run_erl.py"), (CEMRLConfig, "es_grad.py")):
+        h = field_help(cls)
+        assert set(h) == {f.name for f in fields(cls)} and all(v.strip() for v in h.values())
+        assert src in cls.__doc__
+
+
+def test_erl_grids():
+    from pathlib import Path
+
+    from terl_ray.experiment import load_experiment
+
+    root = Path(__file__).resolve().parents[2] / "tune_configs"
+    paper = load_experiment(root / "paper_erl.yaml").trials
+    assert len(paper) == 2 * 9 * 5 and {c.algo for c in paper} == {"erl", "cemrl"}
+    assert {c.env for c in paper} == {"HalfCheetah-v5", "Swimmer-v5", "Reacher-v5", "Hopper-v5", "Ant-v5",
+                                      "Walker2d-v5", "BipedalWalker-v3", "LunarLanderContinuous-v3", "Pendulum-v1"}
+    assert all(c.total_steps == 1_000_000 and c.erl.pop_size == 10 and c.cemrl.pop_size == 10 for c in paper)
+    smoke = load_experiment(root / "erl_family_smoke.yaml").trials
+    assert sorted((c.algo, c.seed) for c in smoke) == [("cemrl", 0), ("cemrl", 1), ("erl", 0), ("erl", 1)]
