@@ -25,6 +25,7 @@ from .buffer_actor import BufferActor
 from .config import RunConfig
 from .coordinator import Event
 from .envs import check_env
+from .errors import BufferLostError
 from .individual import Individual
 from .procinfo import peak_rss_mib
 
@@ -38,8 +39,8 @@ class BufferClient:
     def __init__(self, handle: Any):
         self.handle = handle
 
-    def add_episode(self, episode: dict[str, np.ndarray]) -> int:
-        return ray.get(self.handle.add_episode.remote(episode))
+    def add_episode(self, episode: dict[str, np.ndarray], key: Any = None, fitness: float = 0.0) -> Any:
+        return ray.get(self.handle.add_episode.remote(episode, key, fitness))
 
     def sample_many(self, num_batches: int, batch_size: int, seed: int) -> dict[str, np.ndarray]:
         return ray.get(self.handle.sample_many.remote(num_batches, batch_size, seed))
@@ -53,23 +54,36 @@ class BufferClient:
 IndividualActor = ray.remote(max_restarts=0, max_task_retries=0)(Individual)
 
 
-def individual_cpus(cfg: RunConfig) -> float:
+#: CPUs the auto share gives a population of one (the TD3 baseline), which trains all
+#: the time: its updates use them as torch threads (more than 4 stops paying off).
+SOLE_TRAINER_MAX_CPUS = 4.0
+
+
+def individual_cpus(cfg: RunConfig, in_placement_group: bool = False) -> float:
     """CPUs per individual: the configured value, or cluster CPUs / n capped at 1, so a
-    population larger than the CPU count still fits (actors then share cores)."""
+    population larger than the CPU count still fits (actors then share cores).
+
+    A population of one (``--algo td3``) is capped at :data:`SOLE_TRAINER_MAX_CPUS`
+    instead, so the lone learner trains on the cores it holds, except inside a placement
+    group (a Tune trial), whose bundles give each individual one CPU: grids run more
+    trials side by side instead.
+    """
     if cfg.resources.cpus_per_individual is not None:
         return float(cfg.resources.cpus_per_individual)
     total = float(ray.cluster_resources().get("CPU", 1.0))
     share = max(0.0, total - cfg.resources.cpus_buffer) / cfg.terl.pop_size
-    return float(min(1.0, max(0.01, round(share - 1e-3, 3))))
+    cap = SOLE_TRAINER_MAX_CPUS if cfg.terl.pop_size == 1 and not in_placement_group else 1.0
+    return float(min(cap, max(0.01, round(share - 1e-3, 3))))
 
 
 class _Call:
     """A launched call: what was asked (for a retry after a restore) and its ref."""
 
-    __slots__ = ("target", "method", "args", "ref")
+    __slots__ = ("target", "method", "args", "ref", "relaunches")
 
     def __init__(self, target: int | str, method: str, args: tuple, ref: Any):
         self.target, self.method, self.args, self.ref = target, method, args, ref
+        self.relaunches = 0
 
 
 #: What a call raises when its individual's process or node is lost: ActorDiedError,
@@ -105,7 +119,7 @@ class RayPopulation:
         self.cfg = cfg
         self.n = cfg.terl.pop_size
         self.buffer = buffer
-        self.cpus = individual_cpus(cfg)
+        self.cpus = individual_cpus(cfg, in_placement_group=scheduling is not None)
         self.gpus = float(cfg.resources.gpus_per_individual)
         self.scheduling = scheduling if scheduling is not None else (
             "SPREAD" if cfg.resources.placement == "SPREAD" else "DEFAULT"
@@ -155,23 +169,43 @@ class RayPopulation:
                 restores[0]["retried_steps"] = int(steps)
         return out
 
+    #: Relaunches of one call whose individuals and buffer all answer a ping (a lost
+    #: object, say) before the run stops instead of trying again.
+    max_relaunches = 3
+
     def _recover(self, h: _Call, exc: Exception) -> list[dict]:
         """Restore every dead individual the call depends on, then launch it again.
-        Returns the records of the restores it made."""
-        if h.target == "buffer":
-            raise RuntimeError(
-                "the replay-buffer actor died; restart the run with --resume from its last checkpoint"
-            ) from exc
+        Returns the records of the restores it made.
+
+        Raises:
+            BufferLostError: the buffer actor is gone (its contents since the last
+                checkpoint with it): the run must stop and continue with ``--resume``.
+            RuntimeError: the call keeps failing although everything it needs is alive.
+        """
+        if h.target == "buffer" or not self._buffer_alive():
+            raise BufferLostError(f"the replay-buffer actor died ({repr(exc).splitlines()[0][:200]})") from exc
         detected_at, before = time.time(), len(self._restored)
         targets = {int(h.target)} | {int(a.target) for a in h.args if isinstance(a, _Call) and a.target != "buffer"}
-        for i in sorted(targets):
-            if not self._alive(i):
-                self._restore(i, repr(exc).splitlines()[0][:300], retried=h.method, detected_at=detected_at)
+        dead = [i for i in sorted(targets) if not self._alive(i)]
+        for i in dead:
+            self._restore(i, repr(exc).splitlines()[0][:300], retried=h.method, detected_at=detected_at)
+        if not dead:
+            h.relaunches += 1
+            if h.relaunches > self.max_relaunches:
+                raise RuntimeError(f"{h.method} on individual {h.target} failed {h.relaunches} times although "
+                                   f"every actor it needs is alive; last error: {repr(exc)[:300]}") from exc
         for a in h.args:
             if isinstance(a, _Call):
                 a.ref = self._launch(a.target, a.method, a.args)
         h.ref = self._launch(h.target, h.method, h.args)
         return self._restored[before:]
+
+    def _buffer_alive(self) -> bool:
+        try:
+            ray.get(self.buffer.ping.remote(), timeout=60)
+            return True
+        except (RayActorError, GetTimeoutError):
+            return False
 
     def _alive(self, i: int) -> bool:
         try:
@@ -362,12 +396,16 @@ class CoordinatorActor:
             ev.extend(self.coord.run_iteration())
             if self.coord.checkpoint_due() and not self.coord.done:
                 ev.extend(self.coord.checkpoint(self.run_dir))
-        if self.coord.done:
+        if self.coord.done and self.coord.stopped is None:
             ev.extend(self.coord.finish())
             ev.extend(self.coord.checkpoint(self.run_dir))
         return ev
 
     def checkpoint(self) -> list[Event]:
+        """A checkpoint now (the driver stops); none once the run stopped on an error,
+        so the last one keeps the last good state."""
+        if self.coord.stopped is not None:
+            return []
         return self.coord.checkpoint(self.run_dir)
 
     def progress(self) -> dict:
@@ -376,7 +414,11 @@ class CoordinatorActor:
     def perf(self) -> dict:
         """Where the wall time went (see README, "Performance")."""
         infos = ray.get([a.info.remote() for a in self.pop.actors])
-        rss = {"coordinator": peak_rss_mib(), "buffer": ray.get(self.buffer.peak_rss_mib.remote()),
+        try:
+            buffer_rss = ray.get(self.buffer.peak_rss_mib.remote(), timeout=30)
+        except (RayActorError, GetTimeoutError):  # the buffer was lost (the run stopped)
+            buffer_rss = None
+        rss = {"coordinator": peak_rss_mib(), "buffer": buffer_rss,
                "individuals": [i["peak_rss_mib"] for i in infos]}
         return perf_breakdown(self.coord.timing, infos) | {
             "stage2_threads": self.coord.b_threads, "peak_rss_mib": rss,

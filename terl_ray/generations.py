@@ -27,7 +27,12 @@ The loop owns what every method shares, under the project's protocol
   every individual's state, the buffer, ``coordinator.json`` (this loop's counters with
   the method's state and RNG) and ``method.npz`` (the method's arrays);
 - the event log: ``algorithm`` (the resolved settings, once), ``generation`` (the
-  method's record), ``test``, ``checkpoint``, ``resumed``, ``restore``.
+  method's record), ``test``, ``checkpoint``, ``resumed``, ``restore``, ``stopped``;
+- failures, as the coordinator handles them: every rollout offers its episodes to the
+  buffer under a key (generation, job), so a call retried on a restored individual never
+  adds them twice; a non-finite number (``NonFiniteError``) or a lost buffer
+  (``BufferLostError``) stops the run with a ``stopped`` record and no further
+  checkpoint (the last one holds the last good state; ``--resume`` continues from it).
 
 It has the interface the coordinator actor and ``run.py`` use of a
 :class:`~terl_ray.coordinator.Coordinator` (``run_iteration`` runs one generation,
@@ -51,6 +56,7 @@ from .config import GENERATION_ALGOS, RunConfig
 from .coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from .envs import check_env
+from .errors import BufferLostError, NonFiniteError
 
 #: The individual whose separate test environment runs every test of a population method.
 TEST_INDIVIDUAL = 0
@@ -103,10 +109,15 @@ class Ops:
         return Rollout(individual=int(individual), episodes=int(episodes), sigma=float(sigma), actor=actor)
 
     def rollouts(self, jobs: Sequence[Rollout]) -> list[dict]:
-        """Run every rollout at once (``Individual.rollout``); their steps count toward t."""
-        pop = self._loop.pop
-        res = self._loop._gather([pop.submit(j["individual"], "rollout", j["episodes"], j["sigma"], j["actor"])
-                                  for j in jobs])
+        """Run every rollout at once (``Individual.rollout``); their steps count toward t.
+        Each offers its episodes under the key (generation, batch, job): a retried call
+        never adds them twice."""
+        loop, pop = self._loop, self._loop.pop
+        batch = loop._batches
+        loop._batches += 1
+        res = loop._gather([pop.submit(j["individual"], "rollout", j["episodes"], j["sigma"], j["actor"],
+                                       ("gen", loop.method.generation, batch, k))
+                            for k, j in enumerate(jobs)])
         self._loop.t += sum(int(r["steps"]) for r in res)
         return res
 
@@ -162,6 +173,9 @@ class GenerationLoop:
         self.b_threads: int | None = None  # TERL's stage-2 threads; no such stage here
         self._pending: list[Event] = []
         self._restores: list[Event] = []
+        self._batches = 0  # rollout batches in this generation (part of the episode keys)
+        # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
+        self.stopped: str | None = None
 
     # ------------------------------------------------------------------ events
 
@@ -193,7 +207,8 @@ class GenerationLoop:
 
     @property
     def done(self) -> bool:
-        return self.t >= self.cfg.total_steps
+        """The budget is spent, or the run stopped (:attr:`stopped` says why)."""
+        return self.t >= self.cfg.total_steps or self.stopped is not None
 
     def run(self, until_t: int | None = None, run_dir: str | Path | None = None) -> list[Event]:
         """Generations until the budget (or ``until_t``); checkpoints in ``run_dir``."""
@@ -202,7 +217,7 @@ class GenerationLoop:
             events.extend(self.run_iteration())
             if run_dir is not None and self.checkpoint_due() and not self.done:
                 events.extend(self.checkpoint(run_dir))
-        if self.done:
+        if self.done and self.stopped is None:
             events.extend(self.finish())
             if run_dir is not None:
                 events.extend(self.checkpoint(run_dir))
@@ -211,25 +226,41 @@ class GenerationLoop:
     def run_iteration(self) -> list[Event]:
         """One generation (the coordinator's name, so the Ray driver runs either)."""
         t = time.perf_counter()
+        ev: list[Event] = []
         try:
-            ev: list[Event] = []
-            self._flush(ev)
-            if not self.started:
-                for rec in self.method.start(self.ops):
-                    self.emit({**rec, "t": self.t}, ev)
-                self.started = True
-            rec = self.method.run_generation(self.ops)
-            self.emit(rec, ev)
-            due = []
-            while self.t >= self.next_test_t:
-                due.append(self.next_test_t)
-                self.next_test_t += self.cfg.terl.test_every
-            if due:
-                self._test(ev, due=due)
-            self._flush(ev)
-            return ev
+            self._generation(ev)
+        except NonFiniteError as exc:
+            # Detected where it arose, before it entered the buffer or the population. No
+            # checkpoint follows: the last one holds the last good state.
+            self._stop(ev, f"non-finite {exc.quantity} in individual {exc.individual} at t={self.t}",
+                       individual=exc.individual, quantity=exc.quantity)
+        except BufferLostError as exc:
+            self._stop(ev, f"{exc.args[0] if exc.args else 'the replay-buffer actor died'} at t={self.t}")
         finally:
             self.timing["active_s"] += time.perf_counter() - t
+        return ev
+
+    def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
+        self.stopped = reason
+        self._flush(ev)
+        self.emit({"kind": "stopped", "t": self.t, "reason": reason, **fields}, ev)
+
+    def _generation(self, ev: list[Event]) -> None:
+        self._flush(ev)
+        self._batches = 0
+        if not self.started:
+            for rec in self.method.start(self.ops):
+                self.emit({**rec, "t": self.t}, ev)
+            self.started = True
+        rec = self.method.run_generation(self.ops)
+        self.emit(rec, ev)
+        due = []
+        while self.t >= self.next_test_t:
+            due.append(self.next_test_t)
+            self.next_test_t += self.cfg.terl.test_every
+        if due:
+            self._test(ev, due=due)
+        self._flush(ev)
 
     def _test(self, ev: list[Event], final: bool = False, due: Sequence[int] = ()) -> None:
         """Noise-free episodes of each deployed actor on the test env (steps not counted):
@@ -310,7 +341,7 @@ class GenerationLoop:
 
     def progress(self) -> dict:
         return {"t": self.t, "stage": f"generation {self.method.generation}", "generation": self.method.generation,
-                "done": self.done}
+                "done": self.done, "stopped": self.stopped}
 
 
 def make_driver(cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()) -> Coordinator | GenerationLoop:

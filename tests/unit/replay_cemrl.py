@@ -33,6 +33,8 @@ def check_cemrl_log(events: list[dict], pop_size: int, n_grad: int, parents: int
         f = ev["fitness"]
         expect(len(f) == n and len(ev["member_steps"]) == n, "one fitness per member", idx, ev)
         for r, fi in zip(ev["member_returns"], f):
+            if r is None:  # a call retried after a restore: its first attempt's fitness and steps
+                continue
             expect(len(r) == n_episodes and abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean return", idx, ev)
         # gradient phase: if total_steps > start_steps, with the previous generation's steps
         t0 = ev["t_start"]

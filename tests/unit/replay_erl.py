@@ -37,6 +37,8 @@ def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fract
         f = ev["fitness"]
         expect(len(f) == k and len(ev["member_steps"]) == k, "one fitness per EA member", idx, ev)
         for r, fi in zip(ev["member_returns"], f):
+            if r is None:  # a call retried after a restore: its first attempt's fitness and steps
+                continue
             expect(len(r) == num_evals and abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean of num_evals returns",
                    idx, ev)
         if prev_after is not None:
