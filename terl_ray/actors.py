@@ -165,7 +165,7 @@ class RayPopulation:
                     restores += self._recover(h, exc)
             if restores:  # env steps the retried call collected again (the lost attempt's episode
                 res = out[-1]  # never reached the buffer): at most one episode
-                steps = res[1] if h.method == "evaluate" else res["steps"] if h.method == "run_slot" else 0
+                steps = res[1] if h.method == "evaluate" else res["steps"] if h.method in ("run_slot", "rollout") else 0
                 restores[0]["retried_steps"] = int(steps)
         return out
 

@@ -287,3 +287,30 @@ def test_erl_grids():
     assert all(c.total_steps == 1_000_000 and c.erl.pop_size == 10 and c.cemrl.pop_size == 10 for c in paper)
     smoke = load_experiment(root / "erl_family_smoke.yaml").trials
     assert sorted((c.algo, c.seed) for c in smoke) == [("cemrl", 0), ("cemrl", 1), ("erl", 0), ("erl", 1)]
+
+
+def test_rollout_is_idempotent_per_key():
+    from terl_ray.buffer import ReplayBuffer
+    from terl_ray.individual import Individual
+
+    cfg = cfg_of("erl", **ERL_OVER)
+    buf = ReplayBuffer(3, 1, 10_000)
+    ind = Individual(0, cfg, buf)
+    first = ind.rollout(2, 0.0, None, ("gen", 0, 0, 0))
+    assert first["steps"] == 400 and len(buf) == 400 and len(first["returns"]) == 2
+    again = ind.rollout(2, 0.0, None, ("gen", 0, 0, 0))  # a retried call: nothing added twice
+    assert again["retried"] and again["steps"] == 400 and again["fitness"] == first["fitness"] and len(buf) == 400
+
+
+def test_a_non_finite_member_stops_the_run_without_a_checkpoint(tmp_path):
+    cfg = cfg_of("erl", **ERL_OVER)
+    loop = GenerationLoop(cfg, LocalPopulation(population_config(cfg)))
+    ev = loop.run(until_t=1000, run_dir=tmp_path)
+    n_ckpt = len(list_checkpoints(tmp_path))
+    loop.method.pop[2] = np.full_like(loop.method.pop[2], np.nan)
+    ev = loop.run(run_dir=tmp_path)
+    stop = [e for e in ev if e["kind"] == "stopped"]
+    assert len(stop) == 1 and stop[0]["individual"] == 2 and "actor weights" in stop[0]["quantity"]
+    assert loop.done and loop.progress()["stopped"] and loop.t == 1000
+    assert not [e for e in ev if e["kind"] in ("generation", "test", "checkpoint")]
+    assert len(list_checkpoints(tmp_path)) == n_ckpt
