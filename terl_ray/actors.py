@@ -165,7 +165,7 @@ class RayPopulation:
                     restores += self._recover(h, exc)
             if restores:  # env steps the retried call collected again (the lost attempt's episode
                 res = out[-1]  # never reached the buffer): at most one episode
-                steps = res[1] if h.method == "evaluate" else res["steps"] if h.method == "run_slot" else 0
+                steps = res[1] if h.method == "evaluate" else res["steps"] if h.method in ("run_slot", "rollout") else 0
                 restores[0]["retried_steps"] = int(steps)
         return out
 
@@ -351,7 +351,8 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 @ray.remote(max_restarts=0)
 class CoordinatorActor(CoordinatorService):
     """The :class:`~terl_ray.coordinator.CoordinatorService` as a Ray actor, next to the
-    buffer; it creates the buffer actor and the :class:`RayPopulation`.
+    buffer; it creates the buffer actor and the :class:`RayPopulation`, and drives TERL's
+    coordinator (terl, td3) or the generation loop of a population method (erl, cemrl).
 
     The driver asks for one iteration at a time (``run_iteration``), draws progress from
     the events it gets back, and can stop cleanly between calls; this actor writes
@@ -369,7 +370,10 @@ class CoordinatorActor(CoordinatorService):
         self.buffer = BufferActor.options(
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
-        super().__init__(cfg, RayPopulation(cfg, self.buffer, scheduling=scheduling), run_dir,
+        # The population is counted by generations.population_config (ERL: k + 1 actors).
+        from .generations import population_config
+
+        super().__init__(cfg, RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling), run_dir,
                          resume_from=resume_from, sinks=sinks)
         self._t0 = time.perf_counter()
 
@@ -383,7 +387,7 @@ class CoordinatorActor(CoordinatorService):
         rss = {"coordinator": peak_rss_mib(), "buffer": buffer_rss,
                "individuals": [i["peak_rss_mib"] for i in infos]}
         return perf_breakdown(self.coord.timing, infos) | {
-            "stage2_threads": self.coord.b_threads, "peak_rss_mib": rss,
+            "stage2_threads": getattr(self.coord, "b_threads", None), "peak_rss_mib": rss,
             "individuals": infos, "restores": self.pop.num_restores}
 
     def individual_pids(self) -> list[int]:

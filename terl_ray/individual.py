@@ -123,8 +123,16 @@ class Individual:
             NonFiniteError: a non-finite action, observation or reward; the episode is
                 dropped, nothing of it enters the buffer.
         """
+        fitness, steps, episode = self._episode(self.cfg.terl.sigma, random_actions)
+        added = self._store([episode], key, fitness)
+        if isinstance(added, tuple):  # (fitness, steps) of the episode first added under `key`
+            return float(added[0]), int(added[1])
+        return fitness, steps
+
+    def _episode(self, sigma: float, random_actions: bool = False) -> tuple[float, int, dict[str, np.ndarray]]:
+        """One episode with Gaussian noise N(0, sigma * max_action) (none when sigma = 0);
+        returns (return, steps, the episode's transitions), nothing stored yet."""
         env, pol = self.env, self.learner
-        sigma = self.cfg.terl.sigma
         obs, _ = env.reset()
         cap = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 100_000
         O = np.empty((cap, self.spec.obs_dim), np.float32)
@@ -154,14 +162,74 @@ class Individual:
         episode = {"obs": O[:steps], "act": A[:steps], "rew": R[:steps], "next_obs": N[:steps], "term": T[:steps]}
         self._check_finite("observation", episode["obs"], episode["next_obs"])
         self._check_finite("reward", episode["rew"], fitness)
+        return fitness, steps, episode
+
+    def _store(self, episodes: list[dict[str, np.ndarray]], key: Any = None, fitness: float = 0.0) -> Any:
+        """Every transition of ``episodes`` to the shared buffer in one call, under ``key``
+        (see :meth:`evaluate`); returns what the buffer returns: its size, or (fitness,
+        steps) of what was first added under ``key``."""
         if self.buffer is None:
             raise RuntimeError("individual has no replay buffer attached")
-        added = self._buffer_call("add_episode", episode, key, fitness)
-        self.episodes += 1
-        self.env_steps += steps
-        if isinstance(added, tuple):  # (fitness, steps) of the episode first added under `key`
-            return float(added[0]), int(added[1])
-        return fitness, steps
+        batch = episodes[0] if len(episodes) == 1 else {k: np.concatenate([e[k] for e in episodes]) for k in episodes[0]}
+        added = self._buffer_call("add_episode", batch, key, fitness)
+        self.episodes += len(episodes)
+        self.env_steps += sum(len(e["rew"]) for e in episodes)
+        return added
+
+    @_busy
+    def rollout(self, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None, key: Any = None) -> dict:
+        """Load ``actor`` (a flat vector; None keeps this individual's own), play ``episodes``
+        episodes with noise ``sigma`` (0: noise-free, the EA fitness of ERL and CEM-RL) and
+        store them all in the buffer in one call under ``key`` (the generation loop's
+        (generation, job)). Returns ``{"fitness": mean return, "returns", "steps": total,
+        "episode_steps"}``; a retried call whose first attempt reached the buffer returns
+        that attempt's fitness and steps (``returns`` and ``episode_steps`` None,
+        ``retried`` True), so the buffer holds exactly the steps the loop counts.
+
+        Raises:
+            NonFiniteError: as :meth:`evaluate`; nothing of the rollout enters the buffer.
+        """
+        if actor is not None:
+            self.set_actor(actor)
+        runs = [self._episode(sigma) for _ in range(int(episodes))]
+        returns = [float(r[0]) for r in runs]
+        fitness = float(np.mean(returns))
+        added = self._store([r[2] for r in runs], key, fitness)
+        if isinstance(added, tuple):
+            return {"fitness": float(added[0]), "returns": None, "steps": int(added[1]), "episode_steps": None,
+                    "retried": True}
+        return {"fitness": fitness, "returns": returns, "steps": int(sum(r[1] for r in runs)),
+                "episode_steps": [int(r[1]) for r in runs]}
+
+    def _sample_chunks(self, num_updates: int):
+        """Batches for ``num_updates`` updates, ``td3.sample_chunk`` at a time (one buffer
+        call each), seeded from this individual's generator as :meth:`train` does."""
+        done, chunk = 0, self.cfg.td3.sample_chunk
+        while done < num_updates:
+            k = min(chunk, num_updates - done)
+            yield self._buffer_call("sample_many", k, self.cfg.td3.batch_size, int(self.rng.integers(0, 2**63 - 1)))
+            done += k
+
+    @_busy
+    def train_shared_critic(self, members: list[np.ndarray], critic_steps: int, actor_steps: int) -> list[np.ndarray]:
+        """CEM-RL's gradient phase on this individual, the holder of the shared critic: for
+        each member in order, ``critic_steps`` critic updates then ``actor_steps`` actor
+        updates from a fresh Adam (``terl_ray.algorithms.cemrl_learner``). Returns the
+        trained members.
+
+        Raises:
+            NonFiniteError: a trained member or the critic is not finite.
+        """
+        from .algorithms.cemrl_learner import train_members
+
+        for x in members:
+            self._check_finite("actor weights received", x)
+        out, updates = train_members(self.learner, self._sample_chunks, members, critic_steps, actor_steps)
+        for x in out:
+            self._check_finite("actor weights", x)
+        self._check_finite("critic weights", *[w.detach().cpu().numpy() for w in self.learner.critic.weights])
+        self.updates_done += updates
+        return out
 
     @_busy
     def train(self, num_updates: int) -> int:
@@ -226,6 +294,17 @@ class Individual:
             self._check_finite("test return", total)
             out.append(total)
         return out
+
+    @_busy
+    def test_actor(self, actor: np.ndarray, episodes: int) -> list[float]:
+        """:meth:`test` of the given flat actor (ERL's champion, CEM-RL's mean); this
+        individual's own actor is put back afterwards."""
+        own = self.get_actor()
+        self.set_actor(actor)
+        try:
+            return self.test(episodes)
+        finally:
+            self.set_actor(own)
 
     # ----------------------------------------------------------------- weights
 
