@@ -320,8 +320,10 @@ def exploration_stage_curves(df: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
     """The data of Figure 4, and notes on what could not be drawn.
 
     For every environment with both TERL runs (default ratio) that reached stage 2 and TD3
-    runs: each TERL run's tests with t < its stage-2 start, and each TD3 run's tests with
-    t <= the horizon, the latest stage-2 start of that environment's TERL runs.
+    runs: each TERL run's tests taken in stage 1 (recorded at the step they ran, so the
+    test at the end of the last exploration iteration sits at t = its stage-2 start), and
+    each TD3 run's tests with t <= the horizon, the latest stage-2 start of that
+    environment's TERL runs.
     Columns: env, variant ('terl' or 'td3'), run_dir, seed, t, return_mean, horizon.
     """
     notes: list[str] = []
@@ -342,7 +344,7 @@ def exploration_stage_curves(df: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]
             notes.append(f"{env}: no TERL run reached stage 2, so its exploration stage has no end to cut at")
             continue
         horizon = float(te["stage2_t"].max())
-        a = te[te["t"] < te["stage2_t"]].assign(variant="terl")
+        a = te[(te["stage"] == 1) & (te["t"] <= te["stage2_t"])].assign(variant="terl")
         if a.empty:
             notes.append(f"{env}: no TERL test fell before stage 2 began")
             continue

@@ -154,7 +154,10 @@ def test_exploration_stage_data(runset):
     assert (data["horizon"] == horizon).all()
     for rd in runset.terl:
         got = data[data["run_dir"] == str(rd.resolve())]["t"].tolist()
-        assert got == [r["t"] for r in ind.tests(rd) if r["t"] < ind.stage2_t(rd)]  # exploration stage only
+        # exploration stage only: the tests taken in stage 1 (the last one runs at the end
+        # of the last exploration iteration, at t = the stage-2 start)
+        want = [r["t"] for r in ind.tests(rd) if r["stage"] == 1]
+        assert got == want and all(t <= ind.stage2_t(rd) for t in want) and want
     for rd in runset.td3:
         got = data[data["run_dir"] == str(rd.resolve())]["t"].tolist()
         assert got == [r["t"] for r in ind.tests(rd) if r["t"] <= horizon]
