@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .policy import Policy
 
 #: The config sections that ``train`` takes as one dict each.
-SECTIONS = ("td3", "pso", "terl", "resources", "rllib")
+SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl")
 
 ProgressFn = Callable[[int, dict], None]
 
@@ -102,6 +102,8 @@ def train(
     pso: Mapping[str, Any] | None = None,
     resources: Mapping[str, Any] | None = None,
     rllib: Mapping[str, Any] | None = None,
+    erl: Mapping[str, Any] | None = None,
+    cemrl: Mapping[str, Any] | None = None,
     config: RunConfig | Mapping[str, Any] | None = None,
     preset: str | None = None,
     out: str | Path | None = None,
@@ -121,7 +123,7 @@ def train(
         env: gymnasium id with a Box action space (default: the config's, Pendulum-v1).
         total_steps, seed, algo, schedule, checkpoint_every, keep_checkpoints: the
             top-level fields of :class:`~terl_ray.config.RunConfig`.
-        terl, td3, pso, resources, rllib: one dict per config section, e.g.
+        terl, td3, pso, resources, rllib, erl, cemrl: one dict per config section, e.g.
             ``td3={"learning_starts": 500, "hidden_sizes": [64, 64]}``.
         config: instead of the keywords above, a whole ``RunConfig`` (or a dict in the
             YAML layout); giving both is an error.
@@ -158,6 +160,7 @@ def train(
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
         "checkpoint_every": checkpoint_every, "keep_checkpoints": keep_checkpoints,
         "terl": terl, "td3": td3, "pso": pso, "resources": resources, "rllib": rllib,
+        "erl": erl, "cemrl": cemrl,
     })
     cfg = apply_algo(cfg, schedule_given)
     check_env(cfg.env)

@@ -312,7 +312,9 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, lambda signum, frame: signals.append(signum))
         else:
-            old[signal.SIGTERM] = signal.signal(signal.SIGTERM, _sigterm)
+            # Both stop like Ctrl-C, whatever handler the caller had installed for SIGINT.
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, _sigterm)
     try:
         done = state["done"]
         # A resumed run always logs its `resumed` record, even one that had finished all its

@@ -85,7 +85,9 @@ def test_job_submit_to_a_real_head(tmp_path):
     for name in ("buffer.npz", "coordinator.json", "config.json", "individuals/0.pt", "individuals/1.pt"):
         assert (last / name).is_file(), name
     events = read_events(out / "events.jsonl")
-    assert [e["t"] for e in events if e["kind"] == "test"] == [600, 1200]
+    # Iteration 0 (4 episodes, t 0-800, parallel) crosses the point 600: b is tested after
+    # it, recorded at the step it ran; then the final test.
+    assert [(e["t"], e.get("due_t")) for e in events if e["kind"] == "test"] == [(800, [600]), (1200, None)]
     assert max(e["t"] for e in events) == 1200
     summary = json.loads((out / "summary.json").read_text())
     assert summary["total_steps"] == 1200
