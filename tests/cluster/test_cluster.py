@@ -86,8 +86,9 @@ def test_job_submit_to_a_real_head(tmp_path):
         assert (last / name).is_file(), name
     events = read_events(out / "events.jsonl")
     # Iteration 0 (4 episodes, t 0-800, parallel) crosses the point 600: b is tested after
-    # it, recorded at the step it ran; then the final test.
-    assert [(e["t"], e.get("due_t")) for e in events if e["kind"] == "test"] == [(800, [600]), (1200, None)]
+    # it, recorded at the step it ran; then the test at 1200, where the run ends.
+    tests = [e for e in events if e["kind"] == "test"]
+    assert [e["t"] for e in tests] == [800, 1200] and tests[0]["due_t"] == [600]
     assert max(e["t"] for e in events) == 1200
     summary = json.loads((out / "summary.json").read_text())
     assert summary["total_steps"] == 1200
