@@ -471,7 +471,9 @@ class Coordinator:
         load_population(ckpt, self.pop, self._gather, self.ctrl.t)
         if self.ctrl.stage == 2:
             self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
-        self._pending.append({"kind": "resumed", "t": self.ctrl.t, "checkpoint": ckpt.name})
+        # The resources it resumed with (``--set resources.*`` may change them on resume).
+        self._pending.append({"kind": "resumed", "t": self.ctrl.t, "checkpoint": ckpt.name,
+                              "resources": to_dict(self.cfg.resources)})
 
     def progress(self) -> dict:
         c = self.ctrl

@@ -52,7 +52,7 @@ import numpy as np
 
 from .algorithms import method_class
 from .algorithms.operators import actor_layout
-from .config import GENERATION_ALGOS, RunConfig
+from .config import GENERATION_ALGOS, RunConfig, to_dict
 from .coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from .envs import check_env
@@ -337,7 +337,9 @@ class GenerationLoop:
             arrays = {k: z[k] for k in z.files}
         self.method.load_state(st["method"], arrays)
         load_population(ckpt, self.pop, self._gather, self.t)
-        self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name})
+        # The resources it resumed with (``--set resources.*`` may change them on resume).
+        self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name,
+                              "resources": to_dict(self.cfg.resources)})
 
     def progress(self) -> dict:
         return {"t": self.t, "stage": f"generation {self.method.generation}", "generation": self.method.generation,

@@ -176,9 +176,14 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
     if args.resume:
         clash = [f"--{k.replace('_', '-')}" for k in ("env", "algo", "total_steps", "pop_size", "seed", "ratio",
                                                       "schedule", "config", "preset", "out")
-                 if getattr(args, k) is not None] + (["--set"] if args.set else [])
+                 if getattr(args, k) is not None]
+        sets = _parse_set(args.set)
+        # Where a run executes (CPUs, threads, placement) may change on resume; what it
+        # computes may not.
+        clash += [f"--set {k}" for k in sets if not k.startswith("resources.")]
         if clash:
-            raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)}")
+            raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)} "
+                              "(only --set resources.* may change on resume)")
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder")
@@ -189,6 +194,8 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
         ckpt = ckpts[-1]
         cfg = checkpoint_config(ckpt)
+        if sets:
+            cfg = run_config(to_dict(cfg), **sets)
         check_env(cfg.env)
         import json
 
@@ -265,8 +272,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
         if (run_dir / "summary.json").exists():  # it stopped on an error: keep that summary aside
             os.replace(run_dir / "summary.json", run_dir / f"summary.stopped.{int(time.time())}.json")
         print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside)", flush=True)
-    else:
-        write_config(run_dir, cfg)
+    write_config(run_dir, cfg)  # on resume: the checkpoint's config, with any new resources
     events = read_events(events_path)
     if local:
         from .coordinator import CoordinatorService, LocalPopulation

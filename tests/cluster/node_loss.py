@@ -46,7 +46,9 @@ FAST_HEALTH_CHECK = {
 
 CFG = {
     "env": "Pendulum-v1",
-    "total_steps": 3000,
+    # Long enough that the second removal (after the checkpoint at 1,600 or 2,400) leaves
+    # iterations that call the lost individual: with 3,000 the run could end first.
+    "total_steps": 4200,
     "seed": 5,
     "schedule": "sequential",
     "checkpoint_every": 600,

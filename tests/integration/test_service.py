@@ -188,10 +188,14 @@ def test_resume_continues_a_stopped_run(ray_session, tmp_path, tiny_cfg):
     stopped = read_events(out / "events.jsonl")
     t_stop = max(e["t"] for e in stopped)
     assert t_stop < cfg.total_steps and not (out / "summary.json").exists()
-    _, prep2 = prepare(["--resume", str(out)])
-    assert prep2.resume_from is not None
+    # Where it runs may change on resume (here the stage-2 threads), what it computes not.
+    _, prep2 = prepare(["--resume", str(out), "--set", "resources.stage2_threads=1"])
+    assert prep2.resume_from is not None and prep2.cfg.resources.stage2_threads == 1
     assert execute(prep2, progress=False) is not None
     events = read_events(out / "events.jsonl")
+    resumed = [e for e in events if e["kind"] == "resumed"]
+    assert len(resumed) == 1 and resumed[0]["resources"]["stage2_threads"] == 1
+    assert yaml.safe_load((out / "config.yaml").read_text())["resources"]["stage2_threads"] == 1
     # The resumed run continues (no restart from zero) and equals a straight run.
     assert events[: prep2.kept_events] == stopped[: prep2.kept_events]
     straight_dir = tmp_path / "straight"
@@ -223,6 +227,7 @@ BAD_INPUTS = [
     (["--pop-size", "0"], "terl.pop_size"),
     (["--config", "/nonexistent/cfg.yaml"], "does not exist"),
     (["--resume", "/nonexistent/run"], "no such run folder"),
+    (["--resume", "/nonexistent/run", "--set", "terl.sigma=0.2"], "only --set resources"),
 ]
 
 
