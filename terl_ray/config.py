@@ -162,7 +162,13 @@ class RLlibConfig:
     fragment, then as many updates as it took steps). None = RLlib's "natural" ratio (one
     update per sampled fragment, i.e. 1 per train_batch_size steps on one env)."""
     replay_capacity: int | None = None
-    """SAC: prioritized replay capacity in transitions (tuned 100,000). None = the tuned value."""
+    """SAC: replay capacity in transitions (tuned 100,000). None = the tuned value."""
+    replay: str = "uniform"
+    """SAC: 'uniform' (RLlib's ``EpisodeReplayBuffer``, the default) or 'prioritized'
+    (``PrioritizedEpisodeReplayBuffer`` with alpha 0.6, beta 0.4: the tuned example's).
+    Uniform by default for speed: with one update per step, the prioritized buffer's
+    segment-tree sampling, importance weights and priority updates cost about a third of
+    each update (README, Baselines), and TD3 and SAC as published replay uniformly."""
     hidden_sizes: tuple[int, ...] | None = None
     """Hidden layer widths of policy and value/Q networks (tuned [256, 256]; PPO's extra head
     layer takes the last width). None = the tuned value."""
@@ -331,6 +337,7 @@ TD3_PRECISIONS = ("float32", "bf16")
 ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl")
 #: Population methods run by the generation loop (terl_ray.generations).
 GENERATION_ALGOS = ("erl", "cemrl")
+SAC_REPLAYS = ("uniform", "prioritized")
 
 
 def _fail(path: str, value: Any, fix: str) -> None:
@@ -498,6 +505,8 @@ def _validate_rllib(x: RLlibConfig) -> None:
         _fail("rllib.cpus_main", x.cpus_main, "use a positive CPU count, e.g. 1")
     if x.torch_threads < 1:
         _fail("rllib.torch_threads", x.torch_threads, "use at least 1 thread")
+    if x.replay not in SAC_REPLAYS:
+        _fail("rllib.replay", x.replay, f"use one of {', '.join(SAC_REPLAYS)} ('prioritized' = RLlib's tuned example)")
     for name in ("train_batch_size", "minibatch_size", "num_epochs", "replay_capacity"):
         v = getattr(x, name)
         if v is not None and v < 1:

@@ -36,6 +36,14 @@ What the protocol changes, and why (each one a field of :class:`~terl_ray.config
   We set ``training_intensity`` so that each fragment of ``F`` steps is followed by ``F``
   updates, and ``F`` = the largest divisor of ``terl.test_every`` in [5, 256] (250 for
   5,000), so tests fall exactly on multiples of ``test_every``.
+- SAC's replay: uniform (``EpisodeReplayBuffer``, capacity as tuned) unless
+  ``rllib.replay = 'prioritized'`` (the tuned ``PrioritizedEpisodeReplayBuffer``); at one
+  update per step the prioritized buffer's sampling and priority updates are a large
+  share of every update (README, Baselines, has the profile).
+- SAC's target networks take one polyak step (tau) after every gradient update
+  (``target_network_update_freq = 0``): RLlib counts that frequency in sampled env steps,
+  and our ``F`` updates after a fragment all see the same count, so the tuned ``1`` would
+  step them once per fragment.
 - SAC's warm-up: ``rllib.learning_starts`` (None = ``td3.learning_starts``, the TD3
   baseline's; its default 10,000 equals the tuned value).
 - Iteration size: ``min_time_s_per_iteration = 0`` and ``min_sample_timesteps_per_iteration
@@ -184,8 +192,17 @@ def resolved_settings(cfg: RunConfig) -> dict[str, Any]:
         model = dict(SAC_MODEL)
         if r.minibatch_size is not None:
             training["train_batch_size_per_learner"] = r.minibatch_size
+        if r.replay == "uniform":  # the tuned example's is prioritized: rllib.replay = 'prioritized'
+            training["replay_buffer_config"] = {"type": "EpisodeReplayBuffer",
+                                                "capacity": training["replay_buffer_config"]["capacity"]}
         if r.replay_capacity is not None:
             training["replay_buffer_config"]["capacity"] = r.replay_capacity
+        # One polyak step per gradient update. RLlib steps the target nets when the sampled
+        # env-step count has moved target_network_update_freq (tuned: 1) since the last
+        # step; our F updates after each fragment share one count, so 1 would step them
+        # once per fragment (1 in 250 updates). 0 steps them after every update, which is
+        # what the tuned example gets with 1 (it samples between any two of its updates).
+        training["target_network_update_freq"] = 0
         training["num_steps_sampled_before_learning_starts"] = (
             cfg.td3.learning_starts if r.learning_starts is None else r.learning_starts)
         fragment = sac_fragment_length(cfg.terl.test_every)

@@ -47,8 +47,12 @@ def test_settings_are_rllibs_tuned_mujoco_values():
     t = sac["training"]
     assert (t["actor_lr"], t["critic_lr"], t["alpha_lr"], t["initial_alpha"]) == (2e-4, 8e-4, 9e-4, 1.001)
     assert (t["tau"], t["n_step"], t["train_batch_size_per_learner"]) == (0.005, (1, 5), 256)
-    assert t["replay_buffer_config"] == {"type": "PrioritizedEpisodeReplayBuffer", "capacity": 100_000,
-                                         "alpha": 0.6, "beta": 0.4}
+    # Replay is uniform by default (speed: README, Baselines); the tuned prioritized buffer
+    # is one setting away.
+    assert t["replay_buffer_config"] == {"type": "EpisodeReplayBuffer", "capacity": 100_000}
+    tuned = resolved_settings(run_config(algo="sac", env="Hopper-v5", **{"rllib.replay": "prioritized"}))
+    assert tuned["training"]["replay_buffer_config"] == {"type": "PrioritizedEpisodeReplayBuffer",
+                                                         "capacity": 100_000, "alpha": 0.6, "beta": 0.4}
     assert t["num_steps_sampled_before_learning_starts"] == 10_000  # = td3.learning_starts default
     assert sac["model"]["fcnet_hiddens"] == [256, 256] and sac["model"]["fcnet_activation"] == "relu"
     # The tuned tables themselves are untouched by overrides.
@@ -74,6 +78,9 @@ def test_sac_makes_one_update_per_environment_step(runners):
     sampled = store * conf.get_rollout_fragment_length() * conf.num_envs_per_env_runner * max(runners, 1)
     assert train == sampled, (store, train, sampled)
     assert 5000 % conf.get_rollout_fragment_length() == 0  # tests fall on multiples of test_every
+    # The target nets take a polyak step after every update, not once per fragment (RLlib
+    # counts target_network_update_freq in sampled steps, which all F updates share).
+    assert conf.target_network_update_freq == 0
     natural = build_algo_config(run_config(algo="sac", **{"rllib.updates_per_step": None}))
     assert natural.training_intensity is None
 
@@ -225,6 +232,8 @@ def test_cli_refuses_bad_input_before_ray(tmp_path, capsys):
 
     assert main(["--algo", "sac", "--set", "rllib.num_envs_per_env_runner=0", "--out", str(tmp_path / "x")]) == 2
     assert "rllib.num_envs_per_env_runner" in capsys.readouterr().err
+    assert main(["--algo", "sac", "--set", "rllib.replay=fifo", "--out", str(tmp_path / "x")]) == 2
+    assert "rllib.replay" in capsys.readouterr().err
     assert main(["--config", str(tmp_path / "missing.yaml"), "--algo", "ppo"]) == 2
     assert main(["--env", "Pendulum-v1", "--out", str(tmp_path / "y")]) == 2  # default algo terl: not RLlib
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
