@@ -166,9 +166,10 @@ class RLlibConfig:
     replay: str = "uniform"
     """SAC: 'uniform' (RLlib's ``EpisodeReplayBuffer``, the default) or 'prioritized'
     (``PrioritizedEpisodeReplayBuffer`` with alpha 0.6, beta 0.4: the tuned example's).
-    Uniform by default for speed: with one update per step, the prioritized buffer's
-    segment-tree sampling, importance weights and priority updates cost about a third of
-    each update (README, Baselines), and TD3 and SAC as published replay uniformly."""
+    Uniform by default, for speed and for the comparison: on Hopper-v5 it made RLlib SAC's
+    one-update-per-step phase ~9% faster (7.20 vs 6.59 steps/s; no difference on
+    Pendulum-v1; docs/baselines.md), and TD3 (ours) and SAC as published replay uniformly,
+    so the baselines differ in one thing less. 'prioritized' gives the tuned example's."""
     hidden_sizes: tuple[int, ...] | None = None
     """Hidden layer widths of policy and value/Q networks (tuned [256, 256]; PPO's extra head
     layer takes the last width). None = the tuned value."""

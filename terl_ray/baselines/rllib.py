@@ -37,9 +37,9 @@ What the protocol changes, and why (each one a field of :class:`~terl_ray.config
   updates, and ``F`` = the largest divisor of ``terl.test_every`` in [5, 256] (250 for
   5,000), so tests fall exactly on multiples of ``test_every``.
 - SAC's replay: uniform (``EpisodeReplayBuffer``, capacity as tuned) unless
-  ``rllib.replay = 'prioritized'`` (the tuned ``PrioritizedEpisodeReplayBuffer``); at one
-  update per step the prioritized buffer's sampling and priority updates are a large
-  share of every update (README, Baselines, has the profile).
+  ``rllib.replay = 'prioritized'`` (the tuned ``PrioritizedEpisodeReplayBuffer``): ~9%
+  faster on Hopper-v5 at one update per step, and the TD3 baseline's (and published
+  SAC's) kind of replay (docs/baselines.md has the measurements and the profile).
 - SAC's target networks take one polyak step (tau) after every gradient update
   (``target_network_update_freq = 0``): RLlib counts that frequency in sampled env steps,
   and our ``F`` updates after a fragment all see the same count, so the tuned ``1`` would

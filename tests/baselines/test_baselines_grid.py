@@ -18,7 +18,9 @@ def test_baseline_grids_hold_every_algo_env_seed():
     for name, envs in (("baselines_mujoco", MUJOCO), ("baselines_classic", CLASSIC)):
         exp = load_experiment(ROOT / "tune_configs" / f"{name}.yaml")
         combos = {(c.algo, c.env, c.seed) for c in exp.trials}
-        assert combos == {(a, e, s) for a in ("td3", "ppo", "sac") for e in envs for s in range(5)}
+        # SAC is not in the default grids: RLlib SAC is too slow at one update per step
+        # (docs/baselines.md); the smoke grid below still runs it.
+        assert combos == {(a, e, s) for a in ("td3", "ppo") for e in envs for s in range(5)}
         assert all(c.total_steps == 1_000_000 and c.terl.test_every == 5000 and c.terl.test_episodes == 5
                    for c in exp.trials)
         assert all(c.terl.pop_size == 1 and c.terl.ratio == 1.0 for c in exp.trials if c.algo == "td3")

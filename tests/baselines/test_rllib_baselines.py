@@ -47,7 +47,7 @@ def test_settings_are_rllibs_tuned_mujoco_values():
     t = sac["training"]
     assert (t["actor_lr"], t["critic_lr"], t["alpha_lr"], t["initial_alpha"]) == (2e-4, 8e-4, 9e-4, 1.001)
     assert (t["tau"], t["n_step"], t["train_batch_size_per_learner"]) == (0.005, (1, 5), 256)
-    # Replay is uniform by default (speed: README, Baselines); the tuned prioritized buffer
+    # Replay is uniform by default (speed: docs/baselines.md); the tuned prioritized buffer
     # is one setting away.
     assert t["replay_buffer_config"] == {"type": "EpisodeReplayBuffer", "capacity": 100_000}
     tuned = resolved_settings(run_config(algo="sac", env="Hopper-v5", **{"rllib.replay": "prioritized"}))
