@@ -43,9 +43,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from terl_ray.buffer import ReplayBuffer  # noqa: E402
-from terl_ray.config import TD3Config, run_config  # noqa: E402
-from terl_ray.td3 import TD3Learner  # noqa: E402
+from terl_ray.core.buffer import ReplayBuffer  # noqa: E402
+from terl_ray.core.config import TD3Config, run_config  # noqa: E402
+from terl_ray.core.td3 import TD3Learner  # noqa: E402
 
 OBS, ACT, B = 11, 3, 256
 ROWS: list[tuple[str, str, str]] = []
@@ -264,7 +264,7 @@ def memory() -> None:
     print("peak memory (RSS: VmHWM of each process)", flush=True)
     import ray
 
-    from terl_ray.actors import BufferActor
+    from terl_ray.service.actors import BufferActor
     from terl_ray.run import init_ray
 
     init_ray(None, 2)

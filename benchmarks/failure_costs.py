@@ -3,7 +3,7 @@
     python benchmarks/failure_costs.py        # ~3 min on 2 cores; prints one table
 
 Pendulum-v1, n = 3, 32-32 networks, sequential schedule, 6,000 steps, a checkpoint every
-1,200 steps. Each row breaks one run at a fixed event (terl_ray.faults) and measures:
+1,200 steps. Each row breaks one run at a fixed event (terl_ray.core.faults) and measures:
 ``redone`` = environment steps the run collects twice (after the last checkpoint, or the
 retried episode), ``recover_s`` = wall seconds from the failure to the run being back at
 the step where it failed (for stops: until the process has exited with its checkpoint).
@@ -34,7 +34,7 @@ CFG = {
 
 KILL = """
 import os, signal, sys
-from terl_ray.faults import SignalOnEvent
+from terl_ray.core.faults import SignalOnEvent
 from terl_ray.run import execute, init_ray, prepare
 args, prep = prepare(["--config", sys.argv[1], "--out", sys.argv[2]])
 init_ray(None, 2)
@@ -86,8 +86,8 @@ def individual_lost(tmp):
     """Kill individual 1's process mid-run (in-process Ray): the restore event's numbers."""
     import ray
 
-    from terl_ray.actors import start_coordinator
-    from terl_ray.config import run_config
+    from terl_ray.service.actors import start_coordinator
+    from terl_ray.core.config import run_config
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:

@@ -4,7 +4,7 @@
     python benchmarks/gpu_check.py --rounds 3 --updates 50  # quicker, noisier
 
 Needs torch and numpy only, from a copy of the repository (nothing to install): it
-imports ``terl_ray.td3`` and the float64 reference ``tests/unit/td3_reference.py``, and
+imports ``terl_ray.core.td3`` and the float64 reference ``tests/unit/td3_reference.py``, and
 neither imports Ray, gymnasium, PyYAML, matplotlib or pytest.
 
 1. Correctness, on every device present (the CPU; CUDA eager; CUDA graphs): two updates
@@ -44,7 +44,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this copy of the repository, whatever is installed
 
-from terl_ray.td3 import TD3Learner  # noqa: E402
+from terl_ray.core.td3 import TD3Learner  # noqa: E402
 from tests.unit import td3_reference as ref  # noqa: E402
 
 BATCHES = (256, 1024)
@@ -52,7 +52,7 @@ BATCHES = (256, 1024)
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """The fields ``TD3Learner`` reads, at ``TD3Config``'s defaults: ``terl_ray.config``
+    """The fields ``TD3Learner`` reads, at ``TD3Config``'s defaults: ``terl_ray.core.config``
     needs PyYAML, which the GPU machine may lack (``tests/unit/test_td3_gpu.py`` checks
     that these equal ``TD3Config``'s)."""
 

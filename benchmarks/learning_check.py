@@ -26,8 +26,8 @@ def one_run(args: tuple[str, str, int, int]) -> tuple[str, int, float, float]:
     env, precision, seed, steps = args
     import torch
 
-    from terl_ray.config import run_config
-    from terl_ray.coordinator import run_local
+    from terl_ray.core.config import run_config
+    from terl_ray.core.coordinator import run_local
 
     torch.set_num_threads(1)
     cfg = run_config({"env": env, "total_steps": steps, "seed": seed, "checkpoint_every": 0,

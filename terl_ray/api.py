@@ -22,12 +22,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-from .config import ConfigError, RunConfig, from_dict, merge, run_config, to_dict, validate
+from terl_ray.core.config import ConfigError, RunConfig, from_dict, merge, run_config, to_dict, validate
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-    from .policy import Policy
+    from terl_ray.core.policy import Policy
 
 #: The config sections that ``train`` takes as one dict each.
 SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl")
@@ -61,7 +61,7 @@ class TrainResult:
 def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | None,
                   fields_given: dict[str, Any]) -> tuple[RunConfig, bool]:
     """The validated config and whether the schedule was chosen (see ``apply_algo``)."""
-    from .run import PRESETS
+    from terl_ray.run import PRESETS
 
     given = {k: v for k, v in fields_given.items() if v is not None}
     if config is not None:
@@ -75,7 +75,7 @@ def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | No
             return validate(from_dict(RunConfig, to_dict(config))), True
         if isinstance(config, Mapping):
             return run_config(dict(config)), "schedule" in config
-        raise ConfigError(f"config = {type(config).__name__} is invalid: give a terl_ray.config.RunConfig "
+        raise ConfigError(f"config = {type(config).__name__} is invalid: give a terl_ray.core.config.RunConfig "
                           "or a dict of its fields")
     if preset is not None and preset not in PRESETS:
         raise ConfigError(f"preset = {preset!r} is invalid: choose one of {', '.join(sorted(PRESETS))}")
@@ -116,13 +116,13 @@ def train(
     """Run TERL (or the TD3 baseline) once and return its result.
 
     Every value is checked before any work starts: a bad field, an unknown environment or
-    an ``out`` folder that already holds a run raises :class:`terl_ray.config.ConfigError`
+    an ``out`` folder that already holds a run raises :class:`terl_ray.core.config.ConfigError`
     (one line naming the field and the fix), before Ray starts or any file is written.
 
     Args:
         env: gymnasium id with a Box action space (default: the config's, Pendulum-v1).
         total_steps, seed, algo, schedule, checkpoint_every, keep_checkpoints: the
-            top-level fields of :class:`~terl_ray.config.RunConfig`.
+            top-level fields of :class:`~terl_ray.core.config.RunConfig`.
         terl, td3, pso, resources, rllib, erl, cemrl: one dict per config section, e.g.
             ``td3={"learning_starts": 500, "hidden_sizes": [64, 64]}``.
         config: instead of the keywords above, a whole ``RunConfig`` (or a dict in the
@@ -153,8 +153,8 @@ def train(
             wrote a checkpoint and ``policy.pt`` first, and ``python -m terl_ray.run
             --resume RUN_DIR`` continues it.
     """
-    from .envs import check_env
-    from .run import Prepared, apply_algo, default_out, execute, init_ray, new_run_dir
+    from terl_ray.core.envs import check_env
+    from terl_ray.run import Prepared, apply_algo, default_out, execute, init_ray, new_run_dir
 
     cfg, schedule_given = _build_config(config, preset, {
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
@@ -179,7 +179,7 @@ def train(
 
     on_events = None
     if progress is not None:
-        from .outputs import metrics_of_test
+        from terl_ray.core.outputs import metrics_of_test
 
         seen: list[dict] = []
 
@@ -205,7 +205,7 @@ def result_of(run_dir: str | Path) -> TrainResult:
     import pandas as pd
     import yaml
 
-    from .policy import load_policy, policy_path
+    from terl_ray.core.policy import load_policy, policy_path
 
     run_dir = Path(run_dir)
     if not (run_dir / "summary.json").is_file():

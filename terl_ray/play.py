@@ -12,7 +12,7 @@ headless:
   display.
 
 The environment is made as the run's test environments are
-(:func:`terl_ray.envs.make_env`: seeded once with ``--seed``, later resets continue its
+(:func:`terl_ray.core.envs.make_env`: seeded once with ``--seed``, later resets continue its
 generator), and actions are the policy's own (no noise), as in the run's tests: with the
 seed of individual ``b``'s test environment, the episodes are the ones its tests played.
 """
@@ -146,9 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"error: --episodes {args.episodes} is invalid: evaluate at least 1 episode", file=sys.stderr)
         return 2
-    from .config import ConfigError
-    from .envs import make_env
-    from .policy import load_policy
+    from terl_ray.core.config import ConfigError
+    from terl_ray.core.envs import make_env
+    from terl_ray.core.policy import load_policy
 
     try:
         policy = load_policy(args.run, "best" if args.best else "final")

@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .config import GENERATION_ALGOS, ConfigError, RunConfig, from_dict, load_yaml, merge, run_config, to_dict
-from .envs import check_env
-from .progress import DEFAULT_EVERY_S
+from terl_ray.core.config import GENERATION_ALGOS, ConfigError, RunConfig, load_yaml, merge, run_config, to_dict
+from terl_ray.core.envs import check_env
+from terl_ray.core.progress import DEFAULT_EVERY_S
 
 #: Presets the CLI starts from when no --config is given (flags override them).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -170,7 +170,7 @@ class Prepared:
 
 def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared]:
     """Parse and check everything; create (or reopen) the run folder. No Ray yet."""
-    from .coordinator import checkpoint_config, list_checkpoints
+    from terl_ray.core.coordinator import checkpoint_config, list_checkpoints
 
     args = build_parser().parse_args(argv)
     if args.resume:
@@ -229,7 +229,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
         prep: from :func:`prepare` (or built directly: config, run folder, checkpoint).
         progress: ``True`` or ``"bar"`` draws a progress bar; ``False`` or ``"lines"``
             prints a rounded line per test, at most one per ``progress_every_s``
-            (:mod:`terl_ray.progress`); ``None`` or ``"off"`` prints no progress.
+            (:mod:`terl_ray.core.progress`); ``None`` or ``"off"`` prints no progress.
         stop_after_iterations: stop (with a checkpoint) after this many iterations.
         on_events: called as ``on_events(new_events, run_dir)`` after every iteration
             (the Tune trainable and ``terl_ray.train(progress=...)`` report through it).
@@ -237,16 +237,16 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
             placement group); default: coordinator and buffer on this node, individuals
             spread over the cluster.
         coordinator_sinks: picklable event subscribers run inside the coordinator
-            (fault drills: :mod:`terl_ray.faults`).
+            (fault drills: :mod:`terl_ray.core.faults`).
         local: run the coordinator and the population in this process (no Ray at all):
-            :class:`~terl_ray.coordinator.CoordinatorService` on a
-            :class:`~terl_ray.coordinator.LocalPopulation`. The run folder is the same.
+            :class:`~terl_ray.core.coordinator_service.CoordinatorService` on a
+            :class:`~terl_ray.core.coordinator.LocalPopulation`. The run folder is the same.
         progress_every_s: shortest interval between two progress lines, in seconds.
         quiet: no progress and no summary line (what a stop or a resume does is still
             printed).
 
     The coordinator writes ``events.jsonl`` (see
-    :class:`~terl_ray.coordinator.CoordinatorService`) and the policy files; this function
+    :class:`~terl_ray.core.coordinator_service.CoordinatorService`) and the policy files; this function
     only reads the events, and writes the test table, TensorBoard files (``tb/``), the
     curve and the summary from them, so stopping the driver at any moment loses no event.
 
@@ -256,10 +256,10 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     """
     import threading
 
-    from .outputs import (TensorBoardLog, finish_run, plot_learning_curve, read_events,
+    from terl_ray.core.outputs import (TensorBoardLog, finish_run, plot_learning_curve, read_events,
                           remove_partial_checkpoints, truncate_events, write_config, write_tests_csv)
-    from .procinfo import peak_rss_mib
-    from .progress import LineProgress
+    from terl_ray.core.procinfo import peak_rss_mib
+    from terl_ray.core.progress import LineProgress
 
     mode = "off" if quiet else {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
     if mode not in ("bar", "lines", "off"):
@@ -275,7 +275,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     write_config(run_dir, cfg)  # on resume: the checkpoint's config, with any new resources
     events = read_events(events_path)
     if local:
-        from .coordinator import CoordinatorService, LocalPopulation
+        from terl_ray.core.coordinator import LocalPopulation
+        from terl_ray.core.coordinator_service import CoordinatorService
 
         service = CoordinatorService(cfg, LocalPopulation(cfg), run_dir, prep.resume_from, coordinator_sinks)
 
@@ -284,7 +285,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     else:
         import ray
 
-        from .actors import start_coordinator
+        from terl_ray.service.actors import start_coordinator
 
         coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
 
@@ -383,7 +384,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     if state.get("stopped"):
         # Stopped on an error (a non-finite number, a lost buffer): no checkpoint was taken
         # after it, so the last one holds the last good state.
-        from .coordinator import list_checkpoints
+        from terl_ray.core.coordinator import list_checkpoints
 
         ckpts = list_checkpoints(run_dir)
         last = f"{ckpts[-1].name} is intact" if ckpts else "none was written yet"

@@ -1,6 +1,6 @@
 """CEM-RL (Pourchot & Sigaud, ICLR 2019) with TD3: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``es_grad.py`` main loop (``apourchot/CEM-RL``, run with ``--use_td3``), one
@@ -23,7 +23,7 @@ generation:
 The deployed actor (tested) is the mean ``mu``, as the paper reports.
 
 Where the shared critic lives: on individual 0, the *critic holder*, whose
-:class:`~terl_ray.td3.TD3Learner` keeps its twin critic, critic target and critic Adam for
+:class:`~terl_ray.core.td3.TD3Learner` keeps its twin critic, critic target and critic Adam for
 the whole run; the other individuals release theirs at the start. Step 2 is sequential in
 the authors' code (each member's critic steps use that member as the target policy and
 change the critic the next member trains against), so it is one remote call on the
@@ -53,8 +53,8 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RunConfig, cemrl_settings
-from .operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
+from terl_ray.core.config import RunConfig, cemrl_settings
+from terl_ray.algorithms.operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
 
 Event = dict[str, Any]
 
@@ -66,7 +66,7 @@ class CEMRL:
     """CEM-RL's generation as a plain-Python decision maker.
 
     Args:
-        cfg: the run's config (``cfg.cemrl``, resolved by :func:`~terl_ray.config.cemrl_settings`).
+        cfg: the run's config (``cfg.cemrl``, resolved by :func:`~terl_ray.core.config.cemrl_settings`).
         layout: shapes of the actor's tensors (unused by CEM, which treats the actor as one
             vector; kept for a uniform constructor).
     """

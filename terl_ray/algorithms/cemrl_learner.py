@@ -16,7 +16,7 @@
 
 ``actor_steps`` is the number of environment steps of the previous generation.
 
-Here the learner is our :class:`~terl_ray.td3.TD3Learner` (the house's batched twin
+Here the learner is our :class:`~terl_ray.core.td3.TD3Learner` (the house's batched twin
 critic and hand-written backward, reused through its module-level functions), so each
 update is TD3's term for term as in ``td3.py`` (target noise scaled by max_action, as in
 sfujim/TD3). The code also polyak-updates an actor target in ``Actor.update``; that
@@ -38,7 +38,7 @@ from typing import Callable, Iterable
 import numpy as np
 import torch
 
-from ..td3 import TD3Learner, _actor_grads, _adam, _critic_grads, _target
+from terl_ray.core.td3 import TD3Learner, _actor_grads, _adam, _critic_grads, _target
 
 
 def _amp(learner: TD3Learner):

@@ -1,6 +1,6 @@
 """ERL (Khadka & Tumer, NeurIPS 2018), TD3 variant: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``run_erl.py`` ``Agent.train`` (``ShawK91/Evolutionary-Reinforcement-Learning``
@@ -20,7 +20,7 @@ at commit ``6019399f``), one generation:
 
 Roles in the population: individuals ``0 .. k-1`` are the EA actors' workers (their
 critics are released at the start: an EA actor has none), individual ``k`` is the RL
-agent (a full :class:`~terl_ray.td3.TD3Learner`). The EA actors' weights are this
+agent (a full :class:`~terl_ray.core.td3.TD3Learner`). The EA actors' weights are this
 method's state, not the workers': each evaluation sends its actor with the call, so a
 restored worker evaluates the right weights. Steps 1 and 3 are independent, so the EA
 episodes and the RL episode run at the same time (one batch of calls).
@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RunConfig, erl_settings
-from .operators import MutationParams, digest, ssne_epoch
+from terl_ray.core.config import RunConfig, erl_settings
+from terl_ray.algorithms.operators import MutationParams, digest, ssne_epoch
 
 Event = dict[str, Any]
 
@@ -56,7 +56,7 @@ class ERL:
 
     Args:
         cfg: the run's config (``cfg.erl``, per-task values resolved by
-            :func:`~terl_ray.config.erl_settings`).
+            :func:`~terl_ray.core.config.erl_settings`).
         layout: shapes of the actor's tensors (``operators.actor_layout``).
     """
 

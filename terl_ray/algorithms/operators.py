@@ -40,7 +40,7 @@ Layout = Sequence[tuple[int, ...]]
 
 def actor_layout(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> list[tuple[int, ...]]:
     """Shapes of the actor's tensors in flat order: (out, in) weight then (out,) bias per
-    layer, as ``terl_ray.td3.Actor`` (an ``nn.Sequential`` of ``nn.Linear``) holds them."""
+    layer, as ``terl_ray.core.td3.Actor`` (an ``nn.Sequential`` of ``nn.Linear``) holds them."""
     dims = [int(obs_dim), *map(int, hidden_sizes), int(act_dim)]
     out: list[tuple[int, ...]] = []
     for a, b in zip(dims, dims[1:]):

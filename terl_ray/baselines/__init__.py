@@ -7,7 +7,7 @@
   RLlib's tuned MuJoCo settings, tested by our own noise-free episodes on a separate test
   environment every ``terl.test_every`` environment steps.
 
-Every baseline writes the shared run-folder format of :mod:`terl_ray.outputs`
+Every baseline writes the shared run-folder format of :mod:`terl_ray.core.outputs`
 (``config.yaml``, ``events.jsonl`` with ``test`` records, ``tests.csv``, ``summary.json``)
 and reports the same Tune metrics as TERL's trainable. This package imports neither Ray
 nor RLlib at import time.

@@ -28,7 +28,7 @@ remote Learner): by default every trial samples on its own local EnvRunner with 
 and updates in its own process (``rllib.num_env_runners = 0``, ``rllib.num_learners = 0``),
 so a trial is one 1-CPU bundle; :func:`rllib_bundles` counts whatever is configured.
 
-What the protocol changes, and why (each one a field of :class:`~terl_ray.config.RLlibConfig`):
+What the protocol changes, and why (each one a field of :class:`~terl_ray.core.config.RLlibConfig`):
 
 - SAC's update-to-data ratio: one gradient update per environment step
   (``rllib.updates_per_step = 1.0``, TD3's ratio). RLlib's "natural" ratio is one update
@@ -87,8 +87,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..config import ConfigError, RunConfig, from_dict, to_dict, validate
-from . import RLLIB_ALGOS
+from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
+from terl_ray.baselines import RLLIB_ALGOS
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
@@ -275,8 +275,8 @@ class PolicyTester:
     """Noise-free test episodes of an RLlib algorithm's current policy on our own env."""
 
     def __init__(self, cfg: RunConfig):
-        from ..envs import make_env
-        from ..individual import individual_seeds
+        from terl_ray.core.envs import make_env
+        from terl_ray.core.individual import individual_seeds
 
         self.cfg = cfg
         # The TD3 baseline's individual 0 tests on this seed too: the same test episodes' starts.
@@ -373,7 +373,7 @@ class RLlibRun:
 
     Args:
         cfg: validated config with ``algo`` 'ppo' or 'sac'.
-        run_dir: the run folder (written as in :mod:`terl_ray.outputs`).
+        run_dir: the run folder (written as in :mod:`terl_ray.core.outputs`).
         resume_from: a checkpoint folder written by :meth:`checkpoint` to continue from.
     """
 
@@ -465,7 +465,7 @@ class RLlibRun:
     # ------------------------------------------------------------------ state
 
     def state(self) -> dict:
-        from ..envs import env_rng_state
+        from terl_ray.core.envs import env_rng_state
 
         return {"t": self.t, "next_test_t": self.next_test_t, "next_checkpoint_t": self.next_checkpoint_t,
                 "last_test_t": self.last_test_t, "num_events": self.num_events, "elapsed": self.wall_time(),
@@ -500,7 +500,7 @@ class RLlibRun:
         return final
 
     def load(self, ckpt: str | Path) -> None:
-        from ..envs import set_env_rng_state
+        from terl_ray.core.envs import set_env_rng_state
 
         ckpt = Path(ckpt)
         st = json.loads((ckpt / STATE_FILE).read_text())
@@ -542,7 +542,7 @@ def single_agent(cfg: RunConfig) -> RunConfig:
     """The config an RLlib run records: one agent (``terl.pop_size = 1``, ``terl.ratio =
     1.0``, like the TD3 baseline), so config.yaml, the test records (stage 1, individual 0)
     and summary.json agree."""
-    from ..config import run_config
+    from terl_ray.core.config import run_config
 
     cfg = validate(cfg)
     if cfg.algo not in RLLIB_ALGOS:
@@ -561,7 +561,7 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     many steps are done; then nothing is summarised and None is returned, and
     ``resume_from`` = the last checkpoint continues the run. Returns the summary.
     """
-    from ..outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
+    from terl_ray.core.outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
                            write_config, write_tests_csv)
 
     cfg = single_agent(cfg)
@@ -632,13 +632,13 @@ def rllib_trainable(config: dict) -> None:
     """The Tune function trainable of a ppo/sac trial: ``config["run"]`` is a RunConfig dict.
 
     Writes our run files into the trial folder, reports TERL's metric names
-    (``terl_ray.tune._metrics``) at every test, and attaches a Tune checkpoint (our
+    (``terl_ray.core.outputs.metrics_of_test``) at every test, and attaches a Tune checkpoint (our
     checkpoint folder, hard-linked) whenever the run wrote one; a restored trial resumes
     from the latest.
     """
     from ray import tune
 
-    from ..tune import restore_trial, trial_reporter
+    from terl_ray.service.trials import restore_trial, trial_reporter
 
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
@@ -670,9 +670,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Path, Path | None]:
-    from ..config import load_yaml, run_config
-    from ..envs import check_env
-    from ..run import _parse_set, default_out
+    from terl_ray.core.config import load_yaml, run_config
+    from terl_ray.core.envs import check_env
+    from terl_ray.run import _parse_set, default_out
 
     args = build_parser().parse_args(argv)
     if args.resume:

@@ -1,10 +1,10 @@
 """TD3 (ours): the single-agent TD3 baseline on TERL's own code.
 
 This is **not** a second TD3 implementation. A TD3 run is TERL's coordinator
-(:class:`terl_ray.coordinator.Coordinator`) with a population of one, so it runs exactly
-the code a TERL individual runs: :class:`terl_ray.individual.Individual` (one noisy
-episode, sigma = ``terl.sigma``), :class:`terl_ray.buffer.ReplayBuffer` and
-:class:`terl_ray.td3.TD3Learner` (then as many gradient updates as the episode took
+(:class:`terl_ray.core.coordinator.Coordinator`) with a population of one, so it runs exactly
+the code a TERL individual runs: :class:`terl_ray.core.individual.Individual` (one noisy
+episode, sigma = ``terl.sigma``), :class:`terl_ray.core.buffer.ReplayBuffer` and
+:class:`terl_ray.core.td3.TD3Learner` (then as many gradient updates as the episode took
 steps), tested every ``terl.test_every`` of its own steps with ``terl.test_episodes``
 noise-free episodes on a separate test environment (TERL-SPEC.md, "Reported performance").
 
@@ -35,7 +35,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-from ..config import RunConfig, run_config, to_dict
+from terl_ray.core.config import RunConfig, run_config, to_dict
 
 #: The fields :func:`td3_config` always sets.
 TD3_FIXED: dict[str, Any] = {"algo": "td3", "terl.pop_size": 1, "terl.ratio": 1.0}
@@ -54,17 +54,17 @@ def td3_config(data: dict[str, Any] | RunConfig | None = None, **overrides: Any)
 def run_td3_local(cfg: RunConfig):
     """Run the TD3 baseline fully in this process (no Ray); returns (coordinator, events).
 
-    The same code path as ``terl_ray.coordinator.run_local`` for TERL, on a one-individual
+    The same code path as ``terl_ray.core.coordinator.run_local`` for TERL, on a one-individual
     config from :func:`td3_config`.
     """
-    from ..coordinator import run_local
+    from terl_ray.core.coordinator import run_local
 
     return run_local(td3_config(cfg))
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m terl_ray.baselines.td3 [terl_ray.run flags]``."""
-    from .. import run
+    from terl_ray import run
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--resume" not in argv:  # a resumed run keeps its own config
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.algo not in (None, "td3"):
             print(f"error: --algo {args.algo}: this entry point runs the td3 baseline only", file=sys.stderr)
             return 2
-        from ..config import ConfigError, load_yaml
+        from terl_ray.core.config import ConfigError, load_yaml
 
         try:
             in_file = load_yaml(args.config) if args.config else {}

@@ -1,4 +1,4 @@
-"""Checks of the shared run-folder format (terl_ray/outputs.py) used by every baseline."""
+"""Checks of the shared run-folder format (terl_ray/core/outputs.py) used by every baseline."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from terl_ray.outputs import TEST_COLUMNS, read_events
+from terl_ray.core.outputs import TEST_COLUMNS, read_events
 
 TEST_KEYS = {"kind", "t", "stage", "individual", "returns", "return_mean", "wall_time"}
 

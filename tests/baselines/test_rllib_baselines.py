@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terl_ray.config import run_config, to_dict
-from terl_ray.outputs import read_events
+from terl_ray.core.config import run_config, to_dict
+from terl_ray.core.outputs import read_events
 
 from .helpers import assert_shared_format
 
@@ -87,7 +87,7 @@ def test_sac_makes_one_update_per_environment_step(runners):
 
 def test_rllib_bundles_count_env_runners_and_learners():
     from terl_ray.baselines.rllib import rllib_bundles
-    from terl_ray.tune import trial_bundles, trial_resources
+    from terl_ray.service.tune import trial_bundles, trial_resources
 
     assert rllib_bundles(to_dict(run_config(algo="sac"))) == [{"CPU": 1.0}]
     run = to_dict(run_config(algo="ppo", **{"rllib.num_env_runners": 3, "rllib.cpus_per_env_runner": 0.5,
@@ -110,7 +110,7 @@ def test_rllib_bundles_count_env_runners_and_learners():
 
 def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     from terl_ray.baselines.rllib import RLlibRun, list_checkpoints, run_rllib
-    from terl_ray.envs import env_rng_state, set_env_rng_state
+    from terl_ray.core.envs import env_rng_state, set_env_rng_state
 
     # The test episodes use the inference path: the same env states give the same returns,
     # and the observation filter's statistics do not move.
@@ -187,7 +187,7 @@ def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path,
     from ray import tune
 
     from terl_ray.baselines.rllib import rllib_trainable
-    from terl_ray.tune import _metrics
+    from terl_ray.service.tune import _metrics
 
     trial_dir = tmp_path / "trial"
     saved = tmp_path / "tune_ckpts"

@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from terl_ray.outputs import read_events
+from terl_ray.core.outputs import read_events
 
 from .helpers import assert_shared_format
 
@@ -24,8 +24,8 @@ TINY = {
 
 def _counting_update(monkeypatch):
     """Count the gradient updates made through TERL's one TD3 learner
-    (``terl_ray.td3.TD3Learner.updates``, its public update verb: k batches -> k updates)."""
-    from terl_ray.td3 import TD3Learner
+    (``terl_ray.core.td3.TD3Learner.updates``, its public update verb: k batches -> k updates)."""
+    from terl_ray.core.td3 import TD3Learner
 
     calls = {"n": 0}
     original = TD3Learner.updates
@@ -40,15 +40,15 @@ def _counting_update(monkeypatch):
 
 
 def test_td3_baseline_and_terl_run_the_same_update_code(monkeypatch):
-    """Every gradient update of the TD3 baseline goes through terl_ray.td3.TD3Learner.updates,
+    """Every gradient update of the TD3 baseline goes through terl_ray.core.td3.TD3Learner.updates,
     the very code a TERL individual trains with: a second TD3 for the baseline fails this."""
     import torch
 
     import terl_ray.baselines.td3 as td3_baseline
-    from terl_ray.config import run_config
-    from terl_ray.coordinator import run_local
-    from terl_ray.individual import Individual
-    from terl_ray.td3 import TD3Learner
+    from terl_ray.core.config import run_config
+    from terl_ray.core.coordinator import run_local
+    from terl_ray.core.individual import Individual
+    from terl_ray.core.td3 import TD3Learner
 
     calls = _counting_update(monkeypatch)
     coord, events = td3_baseline.run_td3_local(td3_baseline.td3_config(TINY))

@@ -71,8 +71,8 @@ def test_job_submit_to_a_real_head(tmp_path):
     assert "done: terl on Pendulum-v1 seed 1: 1,200 steps" in logs
     assert not leftover_processes(r["temp_dir"]), "Ray processes outlived the head's shutdown"
 
-    from terl_ray.coordinator import list_checkpoints
-    from terl_ray.outputs import read_events
+    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.outputs import read_events
 
     for name in ("config.yaml", "events.jsonl", "tests.csv", "learning_curve.png", "summary.json"):
         assert (out / name).is_file(), name
@@ -262,8 +262,8 @@ def test_kuberay_manifests_are_consistent():
 
     from terl_ray import run as run_cli
     from terl_ray import tune as tune_cli
-    from terl_ray.envs import check_env
-    from terl_ray.experiment import load_experiment
+    from terl_ray.core.envs import check_env
+    from terl_ray.service.experiment import load_experiment
 
     # The RayJob of one run: the project's CLI accepts it and its config is valid.
     doc, spec, head_mounts = found["rayjob-run.yaml"]
@@ -279,7 +279,7 @@ def test_kuberay_manifests_are_consistent():
     # The RayJob of the grid: an existing tune_configs file, --storage on the shared volume.
     doc, spec, head_mounts = found["rayjob-tune.yaml"]
     argv = shlex.split(doc["spec"]["entrypoint"])
-    assert argv[:3] == ["python", "-m", "terl_ray.tune"], argv
+    assert argv[:3] == ["python", "-m", "terl_ray.service.tune"], argv
     targs = tune_cli.build_parser().parse_args(argv[3:])
     workdir = re.search(r"^WORKDIR (\S+)$", d["text"], re.M).group(1)
     assert targs.config == f"{workdir}/tune_configs/paper_mujoco.yaml"

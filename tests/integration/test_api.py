@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 
 import terl_ray
-from terl_ray.config import ConfigError, RunConfig
-from terl_ray.outputs import read_events, read_tensorboard
+from terl_ray.core.config import ConfigError, RunConfig
+from terl_ray.core.outputs import read_events, read_tensorboard
 
 TAGS = {"test/return_mean", "test/return_max", "test/return_min", "controller/stage",
         "controller/best_individual", "pso/updates", "perf/env_steps_per_s"}
@@ -60,8 +60,8 @@ def test_train_returns_the_run_and_reports_progress(local_run):
 
 
 def test_policy_files_hold_the_tested_actors(local_run):
-    from terl_ray.coordinator import list_checkpoints
-    from terl_ray.individual import Individual
+    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.individual import Individual
 
     result, _ = local_run
     last = result.tests.iloc[-1]
@@ -86,15 +86,15 @@ def test_play_replays_the_last_test(local_run, capsys):
     """play with the seed of b's test env gives the returns of the run's last test.
 
     A run's test env is seeded once, at its creation, and every test episode's reset
-    continues its generator (terl_ray.envs.make_env): the last test's episodes are the
+    continues its generator (terl_ray.core.envs.make_env): the last test's episodes are the
     ones after all the earlier test episodes of the same individual. Pendulum's steps
     draw nothing from that generator (only resets do), so playing the final policy for
     those earlier episodes too, on an env made with the same seed, puts the last
     episodes on exactly the last test's initial states; the final policy is the actor
     that test ran (nothing trained after it), so the returns are equal, not just close.
     """
-    from terl_ray.envs import make_env
-    from terl_ray.individual import individual_seeds
+    from terl_ray.core.envs import make_env
+    from terl_ray.core.individual import individual_seeds
     from terl_ray.play import main, run_episodes
 
     result, _ = local_run
@@ -126,9 +126,9 @@ def test_play_writes_a_video_of_pendulum(local_run, tmp_path, monkeypatch, capsy
 
 def test_play_says_in_one_line_when_rendering_is_unavailable(tmp_path, monkeypatch, capsys):
     """A MuJoCo task with a GL backend that cannot work: exit 3, one line that says why."""
-    from terl_ray.envs import check_env
+    from terl_ray.core.envs import check_env
     from terl_ray.play import NO_RENDER, main
-    from terl_ray.policy import policy_record, write_policy
+    from terl_ray.core.policy import policy_record, write_policy
 
     s = check_env("Hopper-v5")
     n = s.obs_dim * 4 + 4 + 4 * s.act_dim + s.act_dim
@@ -201,10 +201,10 @@ def test_train_td3_from_a_config_quietly(tmp_path, capsys):
 def test_stopped_in_process_run_has_a_policy_and_resumes(tmp_path):
     """Ctrl-C of an in-process run stops after the iteration, with a checkpoint and
     policy.pt; the resumed run keeps the best test from before the stop."""
-    from terl_ray.config import run_config
-    from terl_ray.coordinator import list_checkpoints
-    from terl_ray.faults import SignalOnEvent
-    from terl_ray.policy import load_policy
+    from terl_ray.core.config import run_config
+    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.faults import SignalOnEvent
+    from terl_ray.core.policy import load_policy
     from terl_ray.run import Prepared, execute, prepare
 
     cfg = run_config({**TINY, "total_steps": 1600, "schedule": "sequential", "checkpoint_every": 800})

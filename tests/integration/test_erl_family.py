@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from terl_ray.config import cemrl_settings, erl_settings, run_config, to_dict
-from terl_ray.coordinator import list_checkpoints
-from terl_ray.outputs import read_events
+from terl_ray.core.config import cemrl_settings, erl_settings, run_config, to_dict
+from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.outputs import read_events
 
 from tests.unit.replay_cemrl import check_cemrl_log
 from tests.unit.replay_erl import check_erl_log
@@ -85,7 +85,7 @@ def test_stop_and_resume(ray_session, tmp_path, algo):
 
 
 def test_tune_grid_runs_both_methods(ray_session, tmp_path):
-    from terl_ray.tune import prepare, run_experiment
+    from terl_ray.service.tune import prepare, run_experiment
 
     args, exp, storage = prepare([str(ROOT / "tune_configs" / "erl_family_smoke.yaml"), "--storage", str(tmp_path)])
     results = run_experiment(args, exp, storage)

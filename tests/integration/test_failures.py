@@ -10,8 +10,8 @@ import os
 
 import pytest
 
-from terl_ray.coordinator import list_checkpoints
-from terl_ray.outputs import read_events
+from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.outputs import read_events
 
 from .test_service import check_log, write_yaml
 
@@ -52,7 +52,7 @@ def test_diverging_learning_rate_stops_the_run_with_its_last_good_checkpoint(ray
 def test_lost_buffer_actor_stops_instead_of_retrying_forever(ray_session, tmp_path, tiny_cfg):
     import ray
 
-    from terl_ray.actors import start_coordinator
+    from terl_ray.service.actors import start_coordinator
 
     cfg = tiny_cfg(schedule="sequential", total_steps=3600)
     out = tmp_path / "buf"
@@ -81,7 +81,7 @@ def test_slot_lost_after_its_episode_reached_the_buffer_adds_it_once(ray_session
     and before the slot returned: the retried slot must not add a second episode."""
     import ray
 
-    from terl_ray.actors import start_coordinator
+    from terl_ray.service.actors import start_coordinator
 
     cfg = tiny_cfg(schedule="parallel", total_steps=6000, **{"terl.ratio": 1.0, "checkpoint_every": 1200})
     out = tmp_path / "slot"
@@ -120,8 +120,8 @@ def test_restored_individual_has_its_checkpoint_weights_and_the_controller_keeps
     import numpy as np
     import ray
 
-    from terl_ray.actors import start_coordinator
-    from terl_ray.individual import Individual
+    from terl_ray.service.actors import start_coordinator
+    from terl_ray.core.individual import Individual
 
     cfg = tiny_cfg(schedule="sequential", total_steps=6000, checkpoint_every=2400)
     out = tmp_path / "restore"

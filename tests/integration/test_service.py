@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from terl_ray.config import to_dict
-from terl_ray.coordinator import Coordinator, LocalPopulation, list_checkpoints
-from terl_ray.outputs import read_events
+from terl_ray.core.config import to_dict
+from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints
+from terl_ray.core.outputs import read_events
 
 from .conftest import TINY
 
@@ -121,7 +121,7 @@ def test_parallel_event_log_is_valid(ray_session, tmp_path, tiny_cfg):
 def test_killed_individual_is_restored(ray_session, tmp_path, tiny_cfg):
     import ray
 
-    from terl_ray.actors import start_coordinator
+    from terl_ray.service.actors import start_coordinator
 
     cfg = tiny_cfg(schedule="sequential", total_steps=3000)
     out = tmp_path / "kill"
@@ -148,7 +148,7 @@ def test_restored_b_keeps_its_stage2_threads(ray_session, tmp_path, tiny_cfg):
     again, while the others keep td3.torch_threads."""
     import ray
 
-    from terl_ray.actors import start_coordinator
+    from terl_ray.service.actors import start_coordinator
 
     cfg = tiny_cfg(schedule="sequential", total_steps=3000)
     out = tmp_path / "kill_b"
@@ -203,7 +203,7 @@ def test_resume_continues_a_stopped_run(ray_session, tmp_path, tiny_cfg):
     straight = Coordinator(cfg, LocalPopulation(cfg)).run(run_dir=straight_dir)
     assert algo_events(events) == algo_events(straight)
     # Resuming a complete run is refused.
-    from terl_ray.config import ConfigError
+    from terl_ray.core.config import ConfigError
 
     with pytest.raises(ConfigError, match="already complete"):
         prepare(["--resume", str(out)])
@@ -258,7 +258,7 @@ def test_buffer_actor_process_stays_lean(ray_session):
     buffer, not a deep-learning stack."""
     import ray
 
-    from terl_ray.buffer_actor import BufferActor
+    from terl_ray.service.buffer_actor import BufferActor
 
     def imported(_buffer, name):
         return name in sys.modules
@@ -300,7 +300,7 @@ def test_signal_in_the_middle_of_an_iteration_loses_no_event(ray_session, tmp_pa
     """The driver gets SIGTERM (ray job stop) / SIGINT (Ctrl-C) while the coordinator is in
     the middle of an iteration: the iteration finishes, the checkpoint after it counts only
     logged events, and the resumed run equals a straight run."""
-    from terl_ray.faults import SignalOnEvent
+    from terl_ray.core.faults import SignalOnEvent
     from terl_ray.run import execute, prepare
 
     cfg = tiny_cfg(schedule="sequential", total_steps=3600)
@@ -319,7 +319,7 @@ def test_signal_in_the_middle_of_an_iteration_loses_no_event(ray_session, tmp_pa
 
 _KILL_SCRIPT = """
 import os, signal, sys
-from terl_ray.faults import SignalOnEvent
+from terl_ray.core.faults import SignalOnEvent
 from terl_ray.run import execute, init_ray, prepare
 args, prep = prepare(["--config", sys.argv[1], "--out", sys.argv[2]])
 init_ray(None, 2)

@@ -3,7 +3,7 @@
 TERL seed 0 comes through the real CLI (``python -m terl_ray.run`` in a subprocess, its own
 local Ray); the others run in-process through the same config resolution
 (``terl_ray.run.resolve_config``), ``Coordinator`` + ``LocalPopulation`` and the
-``terl_ray.outputs`` writers, which is what the CLI does minus Ray, so the folders have
+``terl_ray.core.outputs`` writers, which is what the CLI does minus Ray, so the folders have
 the same layout. The CLI subprocess runs while the in-process runs are made.
 
 Layout of the session's results folder::
@@ -47,8 +47,8 @@ def cli_args(out: Path, seed: int, algo: str = "terl", ratio: float | None = Non
 
 def run_in_process(out: Path, argv: list[str]) -> Path:
     """The CLI's run without Ray: same config resolution, same writers."""
-    from terl_ray.coordinator import Coordinator, LocalPopulation
-    from terl_ray.outputs import EventLog, summarise, write_config, write_summary, write_tests_csv
+    from terl_ray.core.coordinator import Coordinator, LocalPopulation
+    from terl_ray.core.outputs import EventLog, summarise, write_config, write_summary, write_tests_csv
     from terl_ray.run import build_parser, resolve_config
 
     cfg = resolve_config(build_parser().parse_args(argv))

@@ -1,4 +1,4 @@
-"""terl_ray.report on real runs: every file, numbers checked independently, notes for gaps."""
+"""terl_ray.analysis.report on real runs: every file, numbers checked independently, notes for gaps."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from terl_ray import report
-from terl_ray.results import load_runs
+from terl_ray.analysis import report
+from terl_ray.analysis.results import load_runs
 
 from . import independent as ind
 
@@ -25,7 +25,7 @@ ALL_FILES = ["report.md", "table2.md", "table2.csv", "fig3_learning_curves.png",
 def full_report(runset, tmp_path_factory):
     """The report of the whole results folder, made through the real CLI entry point."""
     out = tmp_path_factory.mktemp("report")
-    proc = subprocess.run([sys.executable, "-m", "terl_ray.report", str(runset.root), "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "terl_ray.analysis.report", str(runset.root), "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert str(out) in proc.stdout

@@ -1,4 +1,4 @@
-"""terl_ray.results on real runs: discovery, the tidy frame, stage 2, final returns, errors."""
+"""terl_ray.analysis.results on real runs: discovery, the tidy frame, stage 2, final returns, errors."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from terl_ray import results
-from terl_ray.results import NoRunsError, final_returns, list_runs, load_runs, stage2_start, to_parquet
+from terl_ray.analysis import results
+from terl_ray.analysis.results import NoRunsError, final_returns, list_runs, load_runs, stage2_start, to_parquet
 
 from . import independent as ind
 
@@ -183,10 +183,10 @@ def test_a_nan_test_return_breaks_no_reader(runset, tmp_path):
     import json
     import shutil
 
-    from terl_ray.outputs import EventLog, plot_learning_curve, read_events, summarise, write_summary, write_tests_csv
-    from terl_ray.report import build
+    from terl_ray.core.outputs import EventLog, plot_learning_curve, read_events, summarise, write_summary, write_tests_csv
+    from terl_ray.analysis.report import build
     from terl_ray.run import best_test_return
-    from terl_ray.config import load_yaml, run_config
+    from terl_ray.core.config import load_yaml, run_config
 
     run = tmp_path / "nan-run"
     shutil.copytree(runset.td3[0], run)
@@ -220,7 +220,7 @@ def test_result_folders_with_a_gzipped_log_read_like_run_folders(runset, tmp_pat
     (no checkpoints): the loader and the report read them like the original run."""
     import gzip
 
-    from terl_ray.report import build
+    from terl_ray.analysis.report import build
 
     rd = runset.terl[0]
     kept = tmp_path / "results" / "Pendulum-v1" / "terl-s0"

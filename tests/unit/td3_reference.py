@@ -2,11 +2,11 @@
 
 Shared by ``tests/unit/test_td3_reference.py``, ``tests/unit/test_td3_gpu.py`` and
 ``benchmarks/gpu_check.py``; it needs torch and numpy only (no pytest, no
-``terl_ray.config``): the GPU machine the benchmark is meant for may have nothing else.
+``terl_ray.core.config``): the GPU machine the benchmark is meant for may have nothing else.
 Every config argument is a ``TD3Config`` or any dataclass with its fields.
 
 The learner writes forward and backward by hand on plain tensors, batches the twin
-critics and calls Adam's fused kernel directly (``terl_ray/td3.py``). The reference here
+critics and calls Adam's fused kernel directly (``terl_ray/core/td3.py``). The reference here
 is the most direct reading of TD3 (Fujimoto et al. 2018) there is: separate Q1 and Q2,
 ``x @ W.T + b`` layers, autograd for the gradients, Adam written as its formula, all in
 float64 on the CPU, whatever device the learner is on. :func:`run_two_updates` runs two
@@ -48,7 +48,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from terl_ray.td3 import TD3Learner
+from terl_ray.core.td3 import TD3Learner
 
 D = torch.float64
 CPU = torch.device("cpu")

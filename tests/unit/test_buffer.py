@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terl_ray.buffer import FIELDS, ReplayBuffer
+from terl_ray.core.buffer import FIELDS, ReplayBuffer
 
 OBS, ACT = 3, 2
 

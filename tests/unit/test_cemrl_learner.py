@@ -7,8 +7,8 @@ import numpy as np
 import torch
 
 from terl_ray.algorithms.cemrl_learner import train_members
-from terl_ray.config import TD3Config
-from terl_ray.td3 import TD3Learner
+from terl_ray.core.config import TD3Config
+from terl_ray.core.td3 import TD3Learner
 
 OBS, ACT = 3, 2
 LOW, HIGH = np.array([-2.0, -1.0]), np.array([2.0, 1.0])

@@ -7,7 +7,7 @@ from dataclasses import fields, is_dataclass
 import pytest
 import yaml
 
-from terl_ray.config import (
+from terl_ray.core.config import (
     ConfigError,
     PSOConfig,
     ResourceConfig,

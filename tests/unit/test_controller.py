@@ -13,7 +13,7 @@ import random
 
 import pytest
 
-from terl_ray.controller import TwoStageController, outcome_event
+from terl_ray.algorithms.terl import TwoStageController, outcome_event
 
 from .replay import ReplayError, check_event_log
 

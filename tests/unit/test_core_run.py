@@ -11,8 +11,8 @@ import json
 
 import pytest
 
-from terl_ray.config import run_config
-from terl_ray.coordinator import Coordinator, LocalPopulation, list_checkpoints, run_local
+from terl_ray.core.config import run_config
+from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints, run_local
 
 from .replay import check_event_log
 

@@ -6,8 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from terl_ray.config import ConfigError
-from terl_ray.envs import PAPER_ENVS, check_env, env_rng_state, make_env, set_env_rng_state
+from terl_ray.core.config import ConfigError
+from terl_ray.core.envs import PAPER_ENVS, check_env, env_rng_state, make_env, set_env_rng_state
 
 
 def test_nine_paper_envs():

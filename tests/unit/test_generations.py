@@ -10,9 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from terl_ray.config import ConfigError, cemrl_settings, erl_settings, run_config
-from terl_ray.coordinator import LocalPopulation, list_checkpoints
-from terl_ray.generations import GenerationLoop, population_config, population_size, run_generations_local
+from terl_ray.core.config import ConfigError, cemrl_settings, erl_settings, run_config
+from terl_ray.core.coordinator import LocalPopulation, list_checkpoints
+from terl_ray.core.generations import GenerationLoop, population_config, population_size, run_generations_local
 
 from .replay_cemrl import check_cemrl_log
 from .replay_erl import check_erl_log
@@ -237,16 +237,16 @@ def test_cli_pop_size_goes_to_the_method(tmp_path):
 
 
 def test_tune_bundles_count_the_methods_individuals():
-    from terl_ray.config import to_dict
-    from terl_ray.tune import trial_bundles
+    from terl_ray.core.config import to_dict
+    from terl_ray.service.tune import trial_bundles
 
     assert len(trial_bundles(to_dict(cfg_of("erl", **ERL_OVER)))) == 1 + 5
     assert len(trial_bundles(to_dict(cfg_of("cemrl", **CEM_OVER)))) == 1 + 4
 
 
 def test_report_shows_erl_and_cemrl_columns(erl_run, cem_run, tmp_path):
-    from terl_ray.outputs import finish_run, write_config, write_tests_csv
-    from terl_ray.report import build, label, variant_order
+    from terl_ray.core.outputs import finish_run, write_config, write_tests_csv
+    from terl_ray.analysis.report import build, label, variant_order
 
     for cfg, _, ev, _ in (erl_run, cem_run):
         d = tmp_path / cfg.algo
@@ -266,7 +266,7 @@ def test_report_shows_erl_and_cemrl_columns(erl_run, cem_run, tmp_path):
 def test_method_configs_document_every_field():
     from dataclasses import fields
 
-    from terl_ray.config import CEMRLConfig, ERLConfig, field_help
+    from terl_ray.core.config import CEMRLConfig, ERLConfig, field_help
 
     for cls, src in ((ERLConfig, "run_erl.py"), (CEMRLConfig, "es_grad.py")):
         h = field_help(cls)
@@ -277,7 +277,7 @@ def test_method_configs_document_every_field():
 def test_erl_grids():
     from pathlib import Path
 
-    from terl_ray.experiment import load_experiment
+    from terl_ray.service.experiment import load_experiment
 
     root = Path(__file__).resolve().parents[2] / "tune_configs"
     paper = load_experiment(root / "paper_erl.yaml").trials
@@ -290,8 +290,8 @@ def test_erl_grids():
 
 
 def test_rollout_is_idempotent_per_key():
-    from terl_ray.buffer import ReplayBuffer
-    from terl_ray.individual import Individual
+    from terl_ray.core.buffer import ReplayBuffer
+    from terl_ray.core.individual import Individual
 
     cfg = cfg_of("erl", **ERL_OVER)
     buf = ReplayBuffer(3, 1, 10_000)

@@ -1,4 +1,4 @@
-"""Unit tests of :class:`terl_ray.individual.Individual` (no Ray): what goes into the
+"""Unit tests of :class:`terl_ray.core.individual.Individual` (no Ray): what goes into the
 buffer, with which noise, and what never does."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ import copy
 import numpy as np
 import pytest
 
-from terl_ray.buffer import ReplayBuffer
-from terl_ray.config import run_config
-from terl_ray.errors import NonFiniteError
-from terl_ray.individual import Individual
+from terl_ray.core.buffer import ReplayBuffer
+from terl_ray.core.config import run_config
+from terl_ray.core.errors import NonFiniteError
+from terl_ray.core.individual import Individual
 
 
 class RecordingBuffer(ReplayBuffer):

@@ -12,8 +12,8 @@ import pytest
 from terl_ray.algorithms.operators import (MutationParams, actor_layout, cem_weights, digest, erl_crossover,
                                            erl_mutate, num_elites, rank_descending, sepcem_refit, sepcem_sample,
                                            ssne_epoch, tournament_selection)
-from terl_ray.config import TD3Config
-from terl_ray.td3 import TD3Learner
+from terl_ray.core.config import TD3Config
+from terl_ray.core.td3 import TD3Learner
 
 LAYOUT = [(6, 4), (6,), (5, 6), (5,), (2, 5), (2,)]  # a 4-6-5-2 actor
 SIZE = sum(math.prod(s) for s in LAYOUT)

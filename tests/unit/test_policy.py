@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from terl_ray.config import TD3Config
-from terl_ray.envs import check_env
-from terl_ray.policy import Policy, load_policy, policy_record, write_policy
-from terl_ray.td3 import TD3Learner
+from terl_ray.core.config import TD3Config
+from terl_ray.core.envs import check_env
+from terl_ray.core.policy import Policy, load_policy, policy_record, write_policy
+from terl_ray.core.td3 import TD3Learner
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_round_trip_gives_the_learners_actions(learner_and_file):
 def test_file_is_plain_data_loadable_with_weights_only(learner_and_file):
     _, d = learner_and_file
     rec = torch.load(d / "policy.pt", weights_only=True)
-    assert rec["format"] == "terl_ray.policy/1" and rec["hidden_sizes"] == [32, 32]
+    assert rec["format"] == "terl_ray.core.policy/1" and rec["hidden_sizes"] == [32, 32]
     assert rec["action_low"] == [-2.0] and rec["action_high"] == [2.0]
     assert sorted(rec["actor"]) == ["net.0.bias", "net.0.weight", "net.2.bias", "net.2.weight",
                                     "net.4.bias", "net.4.weight"]

@@ -1,10 +1,10 @@
-"""Progress lines for logs without a terminal (terl_ray.progress)."""
+"""Progress lines for logs without a terminal (terl_ray.core.progress)."""
 
 from __future__ import annotations
 
 import io
 
-from terl_ray.progress import LineProgress, format_duration, progress_line
+from terl_ray.core.progress import LineProgress, format_duration, progress_line
 
 
 def test_line_format_is_rounded_with_speed_and_eta():

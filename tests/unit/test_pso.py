@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terl_ray.pso import pso_population, pso_step
+from terl_ray.algorithms.terl import pso_population, pso_step
 
 
 def vecs(seed: int, d: int = 50):

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from terl_ray import outputs, tune
-from terl_ray.config import run_config
-from terl_ray.outputs import TensorBoardLog, metrics_of_test, read_tensorboard, summarise
+from terl_ray.core import outputs
+from terl_ray.service import trials
+from terl_ray.core.config import run_config
+from terl_ray.core.outputs import TensorBoardLog, metrics_of_test, read_tensorboard, summarise
 
 TAGS = {"test/return_mean", "test/return_max", "test/return_min", "controller/stage",
         "controller/best_individual", "pso/updates", "perf/env_steps_per_s"}
@@ -18,7 +19,7 @@ def _test(t, returns, stage=1, b=0, wall=1.0):
 
 
 def test_one_tag_mapping_for_tune_and_tensorboard():
-    assert tune._metrics is outputs.metrics_of_test  # Tune reports what the run folder's files hold
+    assert trials._metrics is outputs.metrics_of_test  # Tune reports what the run folder's files hold
     m = metrics_of_test(_test(1000, [-3.0, -1.0], stage=2, b=4, wall=4.0),
                      [{"kind": "pso"}, {"kind": "evaluation"}, {"kind": "pso"}])
     assert m == {"t": 1000, "test/return_mean": -2.0, "test/return_max": -1.0, "test/return_min": -3.0,

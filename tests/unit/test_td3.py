@@ -10,8 +10,8 @@ import pytest
 import torch
 from torch import nn
 
-from terl_ray.config import TD3Config
-from terl_ray.td3 import Actor, TD3Learner, TwinCritic
+from terl_ray.core.config import TD3Config
+from terl_ray.core.td3 import Actor, TD3Learner, TwinCritic
 
 OBS, ACT = 3, 2
 LOW, HIGH = np.array([-1.0, 0.0], np.float32), np.array([1.0, 3.0], np.float32)  # scale (1, 1.5), bias (0, 1.5)

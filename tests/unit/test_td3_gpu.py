@@ -9,7 +9,7 @@ here anyway:
   when captured and the captured step at each replay, and refuses a replay once the
   learner holds other state tensors than at capture (where a real graph would write
   the stale ones);
-- refusing ``cuda_graphs`` on the CPU; ``terl_ray.td3`` and ``benchmarks/gpu_check.py``
+- refusing ``cuda_graphs`` on the CPU; ``terl_ray.core.td3`` and ``benchmarks/gpu_check.py``
   working with torch and numpy alone (what the GPU machine has).
 """
 
@@ -27,9 +27,9 @@ from pathlib import Path
 import pytest
 import torch
 
-import terl_ray.td3 as td3
-from terl_ray.config import TD3Config
-from terl_ray.td3 import TD3Learner
+import terl_ray.core.td3 as td3
+from terl_ray.core.config import TD3Config
+from terl_ray.core.td3 import TD3Learner
 from tests.unit.td3_reference import (
     HOPPER,
     SMALL,
@@ -228,8 +228,8 @@ def _run_blocked(code: str, *args: str, env: dict | None = None, timeout: int = 
 def test_td3_imports_and_trains_with_torch_and_numpy_only():
     r = _run_blocked("""
         import types, numpy as np
-        import terl_ray.td3 as td3
-        assert "terl_ray.config" not in sys.modules
+        import terl_ray.core.td3 as td3
+        assert "terl_ray.core.config" not in sys.modules
         cfg = types.SimpleNamespace(hidden_sizes=(8, 8), actor_lr=3e-4, critic_lr=3e-4, discount=0.99,
                                     tau=0.005, policy_noise=0.2, noise_clip=0.5, policy_delay=2,
                                     device="cpu", precision="float32", cuda_graphs=False)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from terl_ray.config import TD3Config
+from terl_ray.core.config import TD3Config
 from tests.unit.td3_reference import (
     CPU,
     FLIP_LIMIT_HOPPER,
@@ -181,7 +181,7 @@ def test_bf16_keeps_q_and_the_td_error_in_float32(device):
 
 
 def test_precision_is_validated():
-    from terl_ray.config import ConfigError, run_config
+    from terl_ray.core.config import ConfigError, run_config
 
     with pytest.raises(ConfigError, match="td3.precision"):
         run_config({"td3": {"precision": "fp16"}})

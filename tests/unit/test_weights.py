@@ -10,8 +10,8 @@ import copy
 import numpy as np
 import pytest
 
-from terl_ray.config import run_config
-from terl_ray.coordinator import Coordinator, LocalPopulation
+from terl_ray.core.config import run_config
+from terl_ray.core.coordinator import Coordinator, LocalPopulation
 
 
 class JournalPopulation(LocalPopulation):

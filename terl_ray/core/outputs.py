@@ -25,7 +25,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from .config import RunConfig, to_dict
+from terl_ray.core.config import RunConfig, to_dict
 
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
 

@@ -2,7 +2,7 @@
 
 Everything that imports Ray lives here (and in ``run.py`` / ``tune.py``). The algorithm
 is the core's: :class:`RayPopulation` implements the coordinator's ``Population``
-interface on actor handles, so the same :class:`~terl_ray.coordinator.Coordinator` runs
+interface on actor handles, so the same :class:`~terl_ray.core.coordinator.Coordinator` runs
 in-process or distributed.
 
 Remote calls are coarse: one per evaluation (the episode is pushed to the buffer in one
@@ -21,13 +21,13 @@ import ray
 from ray.exceptions import GetTimeoutError, ObjectLostError, RayActorError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from .buffer_actor import BufferActor
-from .config import RunConfig
-from .coordinator import CoordinatorService
-from .envs import check_env
-from .errors import BufferLostError
-from .individual import Individual
-from .procinfo import peak_rss_mib
+from terl_ray.service.buffer_actor import BufferActor
+from terl_ray.core.config import RunConfig
+from terl_ray.core.coordinator_service import CoordinatorService
+from terl_ray.core.envs import check_env
+from terl_ray.core.errors import BufferLostError
+from terl_ray.core.individual import Individual
+from terl_ray.core.procinfo import peak_rss_mib
 
 
 # --------------------------------------------------------------------------- buffer
@@ -350,7 +350,7 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 
 @ray.remote(max_restarts=0)
 class CoordinatorActor(CoordinatorService):
-    """The :class:`~terl_ray.coordinator.CoordinatorService` as a Ray actor, next to the
+    """The :class:`~terl_ray.core.coordinator_service.CoordinatorService` as a Ray actor, next to the
     buffer; it creates the buffer actor and the :class:`RayPopulation`, and drives TERL's
     coordinator (terl, td3) or the generation loop of a population method (erl, cemrl).
 
@@ -359,7 +359,7 @@ class CoordinatorActor(CoordinatorService):
     ``events.jsonl``, the checkpoints and the policy files (see the base class).
 
     Args:
-        sinks: more event subscribers, run in this actor (e.g. :mod:`terl_ray.faults`).
+        sinks: more event subscribers, run in this actor (e.g. :mod:`terl_ray.core.faults`).
     """
 
     def __init__(self, cfg: RunConfig, run_dir: str, resume_from: str | None = None,
@@ -371,7 +371,7 @@ class CoordinatorActor(CoordinatorService):
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
         # The population is counted by generations.population_config (ERL: k + 1 actors).
-        from .generations import population_config
+        from terl_ray.core.generations import population_config
 
         super().__init__(cfg, RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling), run_dir,
                          resume_from=resume_from, sinks=sinks)

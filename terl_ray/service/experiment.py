@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, RunConfig, load_yaml, merge, run_config, to_dict
+from terl_ray.core.config import ConfigError, RunConfig, load_yaml, merge, run_config, to_dict
 
 TOP_KEYS = {"name", "description", "base", "grid", "smoke", "tune"}
 TUNE_KEYS = {"max_concurrent_trials", "cpus_per_individual", "cpus_driver", "storage_path", "num_to_keep"}

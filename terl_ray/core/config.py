@@ -336,7 +336,7 @@ class RunConfig:
 SCHEDULES = ("sequential", "parallel")
 TD3_PRECISIONS = ("float32", "bf16")
 ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl")
-#: Population methods run by the generation loop (terl_ray.generations).
+#: Population methods run by the generation loop (terl_ray.core.generations).
 GENERATION_ALGOS = ("erl", "cemrl")
 SAC_REPLAYS = ("uniform", "prioritized")
 

@@ -3,7 +3,7 @@
 Plain Python. The Ray service wraps this class as an actor (``actors.py``); the unit
 tests and the in-process mode use it directly. The replay buffer is passed in as any
 object with ``add_episode(episode)`` and ``sample_many(k, batch_size, seed)``: the
-:class:`~terl_ray.buffer.ReplayBuffer` itself in-process, a thin client of the buffer
+:class:`~terl_ray.core.buffer.ReplayBuffer` itself in-process, a thin client of the buffer
 actor under Ray.
 """
 
@@ -16,11 +16,11 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from .config import RunConfig
-from .errors import NonFiniteError
-from .envs import check_env, env_rng_state, make_env, set_env_rng_state
-from .procinfo import peak_rss_mib
-from .td3 import TD3Learner
+from terl_ray.core.config import RunConfig
+from terl_ray.core.errors import NonFiniteError
+from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
+from terl_ray.core.procinfo import peak_rss_mib
+from terl_ray.core.td3 import TD3Learner
 
 
 class BufferLike(Protocol):
@@ -220,7 +220,7 @@ class Individual:
         Raises:
             NonFiniteError: a trained member or the critic is not finite.
         """
-        from .algorithms.cemrl_learner import train_members
+        from terl_ray.algorithms.cemrl_learner import train_members
 
         for x in members:
             self._check_finite("actor weights received", x)

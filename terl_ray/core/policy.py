@@ -24,12 +24,12 @@ import numpy as np
 POLICY_FILES = {"final": "policy.pt", "best": "policy_best.pt"}
 
 #: Written into every policy file; :func:`load_policy` refuses other formats.
-FORMAT = "terl_ray.policy/1"
+FORMAT = "terl_ray.core.policy/1"
 
 
 def actor_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int,
                           hidden_sizes: Sequence[int]) -> dict[str, Any]:
-    """The ``state_dict`` layout of :class:`terl_ray.td3.Actor` (``net.<2k>.weight``,
+    """The ``state_dict`` layout of :class:`terl_ray.core.td3.Actor` (``net.<2k>.weight``,
     ``net.<2k>.bias``) from the flat vector of ``TD3Learner.get_actor_flat``.
 
     Built from shapes alone, without constructing an ``Actor``: construction would draw
@@ -100,7 +100,7 @@ class Policy:
     def __init__(self, record: dict[str, Any], source: str = "<record>"):
         import torch
 
-        from .td3 import Actor
+        from terl_ray.core.td3 import Actor
 
         if record.get("format") != FORMAT:
             raise ValueError(f"{source} is not a terl_ray policy file (format {record.get('format')!r}, "

@@ -1,10 +1,10 @@
 """Load finished (or running) runs into one tidy table. No Ray here.
 
 A *run folder* is any directory holding both ``config.yaml`` and ``tests.csv`` (the layout
-of :mod:`terl_ray.outputs`); an *experiment folder* (a Tune experiment, or any folder of
+of :mod:`terl_ray.core.outputs`); an *experiment folder* (a Tune experiment, or any folder of
 runs) holds run folders somewhere below it. :func:`load_runs` takes any mix of the two::
 
-    from terl_ray.results import load_runs, final_returns
+    from terl_ray.analysis.results import load_runs, final_returns
     df = load_runs("runs/paper_mujoco", "runs/pendulum-td3-s0")
     final_returns(df).groupby(["env", "variant"]).return_mean.agg(["mean", "std"])
 
@@ -148,7 +148,7 @@ def stage2_start(run_dir: str | Path) -> int | None:
     result folders keep it). A run folder without an event log (e.g. a baseline) falls back
     to the first test taken in stage 2, if any.
     """
-    from .outputs import events_path, read_events
+    from terl_ray.core.outputs import events_path, read_events
 
     p = Path(run_dir)
     ev_path = events_path(p)

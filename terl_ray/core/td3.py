@@ -66,7 +66,7 @@ import torch
 from torch import nn
 
 if TYPE_CHECKING:  # annotations only: this module needs torch and numpy, nothing else
-    from .config import TD3Config
+    from terl_ray.core.config import TD3Config
 
 # ReLU backward in place: g <- g where h > 0 else 0 (h is the ReLU's output).
 _relu_bw_ = torch.ops.aten.threshold_backward.grad_input
@@ -371,8 +371,8 @@ class TD3Learner:
     Args:
         obs_dim, act_dim: space sizes.
         act_low, act_high: the action box (per dimension).
-        cfg: :class:`~terl_ray.config.TD3Config`, or any object with its fields (this
-            module does not import ``terl_ray.config``, so it runs with torch and numpy
+        cfg: :class:`~terl_ray.core.config.TD3Config`, or any object with its fields (this
+            module does not import ``terl_ray.core.config``, so it runs with torch and numpy
             alone).
         seed: seeds the network initialisation and this learner's own noise generator;
             the global torch RNG is left as it was.

@@ -3,9 +3,9 @@ drives TERL. No Ray here.
 
 A method (:mod:`terl_ray.algorithms`) decides what happens in a generation; this loop
 carries it out through the coordinator's population interface
-(:class:`~terl_ray.coordinator.Population`: ``submit``/``gather`` on individuals and on
-``"buffer"``), so the same code runs on :class:`~terl_ray.coordinator.LocalPopulation`
-in-process and on :class:`~terl_ray.actors.RayPopulation`, where the calls of one batch
+(:class:`~terl_ray.core.coordinator.Population`: ``submit``/``gather`` on individuals and on
+``"buffer"``), so the same code runs on :class:`~terl_ray.core.coordinator.LocalPopulation`
+in-process and on :class:`~terl_ray.service.actors.RayPopulation`, where the calls of one batch
 (e.g. every member's evaluation) run at the same time on their actors. What the method
 may ask is :class:`Ops`: rollouts (evaluations), training, actor weights, any other call
 on one individual.
@@ -35,7 +35,7 @@ The loop owns what every method shares, under the project's protocol
   checkpoint (the last one holds the last good state; ``--resume`` continues from it).
 
 It has the interface the coordinator actor and ``run.py`` use of a
-:class:`~terl_ray.coordinator.Coordinator` (``run_iteration`` runs one generation,
+:class:`~terl_ray.core.coordinator.Coordinator` (``run_iteration`` runs one generation,
 ``done``, ``finish``, ``checkpoint``, ``checkpoint_due``, ``load_checkpoint``,
 ``progress``, ``timing``), so everything around it is shared.
 """
@@ -50,13 +50,13 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .algorithms import method_class
-from .algorithms.operators import actor_layout
-from .config import GENERATION_ALGOS, RunConfig, to_dict
-from .coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
+from terl_ray.algorithms import method_class
+from terl_ray.algorithms.operators import actor_layout
+from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
+from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
-from .envs import check_env
-from .errors import BufferLostError, NonFiniteError
+from terl_ray.core.envs import check_env
+from terl_ray.core.errors import BufferLostError, NonFiniteError
 
 #: The individual whose separate test environment runs every test of a population method.
 TEST_INDIVIDUAL = 0
@@ -141,7 +141,7 @@ class Ops:
 
 class GenerationLoop:
     """Runs a population method (``cfg.algo`` in ``GENERATION_ALGOS``) over a
-    :class:`~terl_ray.coordinator.Population` built from :func:`population_config`.
+    :class:`~terl_ray.core.coordinator.Population` built from :func:`population_config`.
 
     Args:
         cfg: validated run config.

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from .config import ConfigError
+from terl_ray.core.config import ConfigError
 
 #: The paper's tasks (Table 2) at current gymnasium versions, with their random-policy scale.
 PAPER_ENVS: tuple[str, ...] = (

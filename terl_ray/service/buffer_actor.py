@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import ray
 
-from .buffer import ReplayBuffer
-from .procinfo import peak_rss_mib
+from terl_ray.core.buffer import ReplayBuffer
+from terl_ray.core.procinfo import peak_rss_mib
 
 
 class _BufferServer(ReplayBuffer):

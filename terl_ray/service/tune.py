@@ -1,0 +1,190 @@
+"""``python -m terl_ray.tune tune_configs/NAME.yaml [--smoke] [--resume]``: grids on Ray Tune.
+
+Each Tune trial is one complete TERL run: the trial's function starts the run's
+coordinator actor, which starts the buffer and the population, all inside the trial's
+placement group. The group counts the whole population (one bundle per individual plus
+one for the trial's driver), so trials share a cluster correctly.
+
+The trial folder holds our run files (``config.yaml``, ``events.jsonl``, ``tests.csv``,
+``learning_curve.png``, ``summary.json``, ``policy.pt``, ``policy_best.pt``, ``tb/``,
+``checkpoints/``) beside Tune's own
+(``result.json``, ``progress.csv``, TensorBoard ``events.out.tfevents.*``, Tune's
+``checkpoint_*``). A metric dict is reported at every test (every ``terl.test_every``
+steps), with a Tune checkpoint attached whenever the run wrote one (every
+``checkpoint_every`` steps); an interrupted experiment resumes from those.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
+from terl_ray.service.experiment import Experiment, load_experiment, trial_name
+from terl_ray.service.trials import restore_trial, trial_bundles, trial_reporter
+
+DEFAULT_STORAGE = "runs/tune"
+
+
+def terl_trainable(config: dict) -> None:
+    """The Tune function trainable: one TERL (or TD3, ERL, CEM-RL) run per trial."""
+    import ray
+    from ray import tune
+    from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+    from terl_ray.run import Prepared, execute
+
+    cfg = validate(from_dict(RunConfig, config["run"]))
+    run_dir = Path(tune.get_context().get_trial_dir())
+    run_dir.mkdir(parents=True, exist_ok=True)
+    resume_from, kept = restore_trial(run_dir, "coordinator.json")
+    pg = ray.util.get_current_placement_group()
+    scheduling = PlacementGroupSchedulingStrategy(pg, placement_group_capture_child_tasks=True) if pg else None
+    summary = execute(Prepared(cfg, run_dir, resume_from, kept), progress=False,
+                      on_events=trial_reporter(), scheduling=scheduling)
+    if summary is None:
+        raise RuntimeError("the run was stopped before it finished")
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m terl_ray.tune", description="Run a TERL experiment grid on Ray Tune.")
+    p.add_argument("config", help="grid file, e.g. tune_configs/smoke.yaml")
+    p.add_argument("--smoke", action="store_true", help="shrink every trial to a short budget (a quick check)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted experiment of the same name")
+    p.add_argument("--storage", default=None, help=f"where experiments go (default {DEFAULT_STORAGE})")
+    p.add_argument("--address", help="Ray address ('auto' joins a cluster; default $RAY_ADDRESS, else local)")
+    p.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray (default 2)")
+    p.add_argument("--dry-run", action="store_true", help="validate and list the trials, run nothing")
+    return p
+
+
+def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Path]:
+    args = build_parser().parse_args(argv)
+    exp = load_experiment(args.config, smoke=args.smoke)
+    default_cpi = float(exp.tune.get("cpus_per_individual", 1.0))
+    trials = []
+    for c in exp.trials:
+        if c.algo in ("ppo", "sac"):
+            trials.append(c)
+            continue
+        if c.resources.cpus_per_individual is None:
+            c = from_dict(RunConfig, {**to_dict(c), "resources": {**to_dict(c.resources),
+                                                                  "cpus_per_individual": default_cpi}})
+        trials.append(validate(c))
+    exp.trials = trials
+    storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).resolve()
+    exp_dir = storage / exp.name
+    if args.resume and not exp_dir.is_dir():
+        raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
+    if not args.resume and exp_dir.exists() and any(exp_dir.iterdir()):
+        raise ConfigError(f"experiment folder {exp_dir} already exists: pass --resume to continue it, "
+                          "or --storage elsewhere")
+    return args, exp, storage
+
+
+def trial_trainable(config: dict) -> None:
+    """The Tune function trainable of every grid, chosen per trial by ``config["run"]["algo"]``:
+    terl/td3/erl/cemrl trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
+    (:func:`terl_ray.baselines.rllib.rllib_trainable`). So one grid may mix them."""
+    from terl_ray.baselines import RLLIB_ALGOS
+
+    if config["run"].get("algo") in RLLIB_ALGOS:
+        from terl_ray.baselines.rllib import rllib_trainable
+
+        return rllib_trainable(config)
+    return terl_trainable(config)
+
+
+def trial_resources(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]:
+    """Placement-group bundles of one trial, chosen per trial like :func:`trial_trainable`."""
+    from terl_ray.baselines import RLLIB_ALGOS
+
+    if run.get("algo") in RLLIB_ALGOS:
+        from terl_ray.baselines.rllib import rllib_bundles
+
+        return rllib_bundles(run)
+    return trial_bundles(run, cpus_driver)
+
+
+def _trainable_for(exp: Experiment):
+    from ray import tune
+
+    cpus_driver = float(exp.tune.get("cpus_driver", 0.1))
+    return tune.with_resources(
+        trial_trainable, lambda spec: tune.PlacementGroupFactory(trial_resources(spec["run"], cpus_driver))
+    )
+
+
+def run_experiment(args: argparse.Namespace, exp: Experiment, storage: Path):
+    import ray
+    from ray import tune
+
+    from terl_ray.run import init_ray
+
+    init_ray(args.address, args.num_cpus)
+    trainable = _trainable_for(exp)
+    exp_dir = storage / exp.name
+    if args.resume:
+        tuner = tune.Tuner.restore(str(exp_dir), trainable=trainable, resume_unfinished=True,
+                                   resume_errored=True)
+    else:
+        by_name = {trial_name(c): c for c in exp.trials}
+
+        def _name(trial) -> str:
+            return trial_name(from_dict(RunConfig, trial.config["run"]))
+
+        tuner = tune.Tuner(
+            trainable,
+            param_space={"run": tune.grid_search([to_dict(c) for c in by_name.values()])},
+            tune_config=tune.TuneConfig(
+                max_concurrent_trials=exp.tune.get("max_concurrent_trials"),
+                trial_name_creator=_name,
+                trial_dirname_creator=_name,
+            ),
+            run_config=tune.RunConfig(
+                name=exp.name,
+                storage_path=str(storage),
+                checkpoint_config=tune.CheckpointConfig(num_to_keep=int(exp.tune.get("num_to_keep", 2))),
+                failure_config=tune.FailureConfig(max_failures=2),
+                # Our run files are written in the trial's node-local folder: sync them to
+                # storage too (Tune syncs only its own files by default on multi-node).
+                sync_config=tune.SyncConfig(sync_artifacts=True),
+                verbose=1,
+            ),
+        )
+    results = tuner.fit()
+    errors = [r for r in results if r.error]
+    rows = []
+    for r in results:
+        m = r.metrics or {}
+        rows.append((Path(r.path).name, m.get("t"), m.get("test/return_mean")))
+    print(f"experiment {exp.name}: {len(results)} trials, {len(errors)} errored; results in {exp_dir}")
+    for name, t, ret in sorted(rows):
+        print(f"  {name:48s} t={t} test/return_mean={ret}")
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args, exp, storage = prepare(argv)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        print(f"{exp.name}: {len(exp.trials)} trials -> {storage / exp.name}")
+        for c in exp.trials:
+            print(f"  {trial_name(c)}  total_steps={c.total_steps}")
+        return 0
+    import ray
+
+    results = run_experiment(args, exp, storage)
+    ray.shutdown()
+    return 1 if any(r.error for r in results) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
