@@ -29,7 +29,8 @@ def test_baseline_grids_hold_every_algo_env_seed():
 
 
 def test_one_grid_runs_td3_ppo_and_sac(ray_session, tmp_path):
-    from terl_ray.service.tune import _metrics, prepare, run_experiment
+    from terl_ray.core.outputs import metrics_of_test as _metrics
+    from terl_ray.service.tune import prepare, run_experiment
 
     args, exp, storage = prepare([str(ROOT / "tune_configs" / "baselines_smoke.yaml"), "--storage", str(tmp_path)])
     assert sorted(c.algo for c in exp.trials) == ["ppo", "sac", "td3"]

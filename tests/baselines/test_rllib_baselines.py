@@ -87,7 +87,8 @@ def test_sac_makes_one_update_per_environment_step(runners):
 
 def test_rllib_bundles_count_env_runners_and_learners():
     from terl_ray.baselines.rllib import rllib_bundles
-    from terl_ray.service.tune import trial_bundles, trial_resources
+    from terl_ray.service.trials import trial_bundles
+    from terl_ray.service.tune import trial_resources
 
     assert rllib_bundles(to_dict(run_config(algo="sac"))) == [{"CPU": 1.0}]
     run = to_dict(run_config(algo="ppo", **{"rllib.num_env_runners": 3, "rllib.cpus_per_env_runner": 0.5,
@@ -187,7 +188,7 @@ def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path,
     from ray import tune
 
     from terl_ray.baselines.rllib import rllib_trainable
-    from terl_ray.service.tune import _metrics
+    from terl_ray.core.outputs import metrics_of_test as _metrics
 
     trial_dir = tmp_path / "trial"
     saved = tmp_path / "tune_ckpts"

@@ -261,7 +261,7 @@ def test_kuberay_manifests_are_consistent():
     assert found["raycluster.yaml"][0]["kind"] == "RayCluster"
 
     from terl_ray import run as run_cli
-    from terl_ray import tune as tune_cli
+    from terl_ray.service import tune as tune_cli
     from terl_ray.core.envs import check_env
     from terl_ray.service.experiment import load_experiment
 
@@ -279,7 +279,7 @@ def test_kuberay_manifests_are_consistent():
     # The RayJob of the grid: an existing tune_configs file, --storage on the shared volume.
     doc, spec, head_mounts = found["rayjob-tune.yaml"]
     argv = shlex.split(doc["spec"]["entrypoint"])
-    assert argv[:3] == ["python", "-m", "terl_ray.service.tune"], argv
+    assert argv[:3] == ["python", "-m", "terl_ray.tune"], argv
     targs = tune_cli.build_parser().parse_args(argv[3:])
     workdir = re.search(r"^WORKDIR (\S+)$", d["text"], re.M).group(1)
     assert targs.config == f"{workdir}/tune_configs/paper_mujoco.yaml"

@@ -52,7 +52,7 @@ def test_bad_grid_fails_before_any_trial(tmp_path):
     bad.write_text("grid: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_experiment(bad)
-    r = subprocess.run([sys.executable, "-m", "terl_ray.service.tune", str(bad), "--storage", str(tmp_path / "s")],
+    r = subprocess.run([sys.executable, "-m", "terl_ray.tune", str(bad), "--storage", str(tmp_path / "s")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.strip().splitlines()[-1].startswith("error: ")
     assert not (tmp_path / "s").exists()
@@ -87,7 +87,7 @@ def test_smoke_grid_runs_and_reports(ray_session, tmp_path):
 def test_interrupted_grid_resumes_without_starting_over(tmp_path):
     cfg = ROOT / "tune_configs" / "smoke.yaml"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "terl_ray.service.tune", str(cfg), "--storage", str(tmp_path)]
+    cmd = [sys.executable, "-m", "terl_ray.tune", str(cfg), "--storage", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
     exp_dir = tmp_path / "smoke"
     deadline = time.time() + 400

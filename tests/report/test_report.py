@@ -25,7 +25,7 @@ ALL_FILES = ["report.md", "table2.md", "table2.csv", "fig3_learning_curves.png",
 def full_report(runset, tmp_path_factory):
     """The report of the whole results folder, made through the real CLI entry point."""
     out = tmp_path_factory.mktemp("report")
-    proc = subprocess.run([sys.executable, "-m", "terl_ray.analysis.report", str(runset.root), "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "terl_ray.report", str(runset.root), "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert str(out) in proc.stdout
