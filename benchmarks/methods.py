@@ -3,7 +3,8 @@
     # speed: one run at a time (a quiet machine), the protocol
     python benchmarks/methods.py --env Hopper-v5 --steps 20000 --algos terl td3 erl cemrl
     # returns: seeds 0-2 on Pendulum-v1, two runs at a time (timings are not the point)
-    python benchmarks/methods.py --env Pendulum-v1 --steps 20000 --seeds 0 1 2 --jobs 2
+    python benchmarks/methods.py --env Pendulum-v1 --steps 20000 --seeds 0 1 2 --jobs 2 \
+        --set resources.stage2_threads=1 --set td3:resources.cpus_per_individual=1
 
 Each run is ``python -m terl_ray.run --preset paper --algo A --env E --total-steps N
 --seed S --set td3.learning_starts=L`` in its own process (its own local Ray), so a run
@@ -41,7 +42,11 @@ def one_run(algo: str, env: str, steps: int, seed: int, learning_starts: int, ou
            "--total-steps", str(steps), "--seed", str(seed), "--set", f"td3.learning_starts={learning_starts}",
            "--out", str(run_dir), "--no-progress"]
     for s in extra:
-        cmd += ["--set", s]
+        only, sep, field = s.partition(":")
+        if not sep:
+            cmd += ["--set", s]
+        elif only == algo:  # ALGO:FIELD=VALUE applies to that method's runs only
+            cmd += ["--set", field]
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -69,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--algos", nargs="+", default=["terl", "td3", "erl", "cemrl"])
     p.add_argument("--seeds", nargs="+", type=int, default=[0])
     p.add_argument("--jobs", type=int, default=1, help="runs at a time (1 for timings)")
-    p.add_argument("--set", action="append", default=[], help="extra FIELD=VALUE for every run")
+    p.add_argument("--set", action="append", default=[],
+                   help="extra FIELD=VALUE for every run, or ALGO:FIELD=VALUE for one method's runs")
     p.add_argument("--out", default="/tmp/terl-methods")
     p.add_argument("--json", help="also write the rows to this file")
     args = p.parse_args(argv)
