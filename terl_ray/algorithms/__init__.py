@@ -1,4 +1,4 @@
-"""The methods as plain Python (no Ray): TERL, ERL and CEM-RL.
+"""The methods as plain Python (no Ray): TERL, ERL, CEM-RL, PDERL and ERL-Re2.
 
 - :mod:`.terl`: TERL, Algorithm 1's two-stage controller and PSO;
 - :mod:`.operators`: the evolutionary operators as pure functions on flat weight vectors
@@ -6,7 +6,11 @@
 - :mod:`.erl`: :class:`~.erl.ERL`, one generation of ERL (TD3 variant);
 - :mod:`.cemrl`: :class:`~.cemrl.CEMRL`, one generation of CEM-RL (TD3);
 - :mod:`.cemrl_learner`: CEM-RL's gradient phase on the shared critic (runs inside the
-  individual that holds the critic; torch, through ``terl_ray.core.td3``).
+  individual that holds the critic; torch, through ``terl_ray.core.td3``);
+- :mod:`.pderl`: :class:`~.pderl.PDERL`, one generation of PDERL (TD3 variant), with its
+  gradient-based operators in :mod:`.pderl_operators` (torch; run on the members' workers);
+- :mod:`.erl_re2`: :class:`~.erl_re2.ERLRe2`, one generation of ERL-Re2; its learner
+  (shared encoder, heads, critic, PeVFA) is ``terl_ray.core.erl_re2_learner``.
 
 A method class decides each generation what is evaluated, who trains and for how long,
 which operator makes which member, and returns the generation's record; the generation
@@ -19,11 +23,11 @@ from __future__ import annotations
 
 from typing import Any
 
-METHODS = ("erl", "cemrl")
+METHODS = ("erl", "cemrl", "pderl", "erl-re2")
 
 
 def method_class(algo: str) -> Any:
-    """The method class of ``algo`` ('erl' or 'cemrl')."""
+    """The method class of ``algo`` ('erl', 'cemrl', 'pderl' or 'erl-re2')."""
     if algo == "erl":
         from terl_ray.algorithms.erl import ERL
 
@@ -32,6 +36,14 @@ def method_class(algo: str) -> Any:
         from terl_ray.algorithms.cemrl import CEMRL
 
         return CEMRL
+    if algo == "pderl":
+        from terl_ray.algorithms.pderl import PDERL
+
+        return PDERL
+    if algo == "erl-re2":
+        from terl_ray.algorithms.erl_re2 import ERLRe2
+
+        return ERLRe2
     raise KeyError(f"no population method {algo!r}: choose one of {', '.join(METHODS)}")
 
 

@@ -298,6 +298,193 @@ def cemrl_settings(cfg: "RunConfig") -> dict[str, Any]:
 
 
 @dataclass(frozen=True)
+class PDERLConfig:
+    """PDERL (Bodnar, Day & Lio, AAAI 2020), TD3 variant (algo 'pderl'; ignored otherwise).
+
+    Defaults are the authors' (``crisbodnar/pderl``): ``parameters.py`` class ``Parameters``
+    for the population, the per-task values (:data:`PDERL_TASK_DEFAULTS`, its ``if
+    cla.env == ...`` branches; every other task takes the ``else`` values), the
+    probabilities, ``mutation_batch_size`` and the genetic memory ``individual_bs``;
+    ``run_pderl.py``'s ``-mut_mag`` default for the mutation magnitude (the README runs
+    ``-distil -proximal_mut``); ``core/mod_neuro_evo.py`` ``SSNE`` for the tournament size,
+    the distillation's 12 epochs and batch of 128 and the sensitivity floor 0.01;
+    ``core/ddpg.py`` ``GeneticAgent`` for the distillation's Adam rate.
+    """
+
+    pop_size: int = 10
+    """EA actors k (parameters.py: pop_size = 10); the RL agent is one more individual."""
+    elite_fraction: float | None = None
+    """Fraction of k kept as elites, int(fraction * k) >= 1 (parameters.py: Reacher, Walker2d,
+    Ant, Hopper 0.2; else 0.1). None = the task's value."""
+    num_evals: int | None = None
+    """Noise-free episodes per fitness evaluation (parameters.py: Hopper, Reacher 3;
+    Walker2d 5; else 1). None = the task's value."""
+    synch_period: int | None = None
+    """The RL actor (with its genetic memory) replaces the worst member every this many
+    generations (parameters.py rl_to_ea_synch_period: Hopper, Ant, Walker2d 1; else 10).
+    None = the task's value."""
+    tournament_size: int = 3
+    """Entrants per selection tournament (mod_neuro_evo.py SSNE.epoch: tournament_size=3)."""
+    crossover_prob: float = 0.0
+    """Probability of distilling a selected member with another selected one (parameters.py:
+    0.0). Only 0.0 is offered; the unselected slots always receive distillation children."""
+    mutation_prob: float = 0.9
+    """Probability that a member other than the new elites is proximally mutated (0.9)."""
+    mutation_mag: float = 0.05
+    """Std of the proximal mutation's Gaussian noise before its scaling (run_pderl.py
+    -mut_mag, default 0.05)."""
+    mutation_batch_size: int = 256
+    """Recent states of the member on which the sensitivities are measured (parameters.py
+    mutation_batch_size = 256)."""
+    sensitivity_floor: float = 0.01
+    """Sensitivities below this (but not 0, which counts as 1) count as this
+    (mod_neuro_evo.py proximal_mutate: scaling[scaling < 0.01] = 0.01)."""
+    genetic_memory: int = 8000
+    """Transitions each member (and the RL agent) remembers, the latest ones (parameters.py
+    individual_bs = 8000); a distillation child gets half of each parent's."""
+    distil_epochs: int = 12
+    """Passes over the child's memory in a distillation (distilation_crossover: 12)."""
+    distil_batch_size: int = 128
+    """States per imitation step, at most the memory's size (distilation_crossover: min(128, len))."""
+    distil_lr: float = 1e-3
+    """Adam rate of the child's imitation (ddpg.py GeneticAgent: Adam(lr=1e-3), fresh per child)."""
+    rl_sigma: float = 0.1
+    """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
+    the authors' DDPG used OU noise)."""
+
+
+#: parameters.py ``Parameters``: the values that depend on the task (gymnasium id without
+#: its version). Tasks not listed take ``PDERL_OTHER_TASKS``.
+PDERL_TASK_DEFAULTS: dict[str, dict[str, Any]] = {
+    "Hopper": {"elite_fraction": 0.2, "num_evals": 3, "synch_period": 1},
+    "Ant": {"elite_fraction": 0.2, "num_evals": 1, "synch_period": 1},
+    "Walker2d": {"elite_fraction": 0.2, "num_evals": 5, "synch_period": 1},
+    "Reacher": {"elite_fraction": 0.2, "num_evals": 3, "synch_period": 10},
+}
+PDERL_OTHER_TASKS: dict[str, Any] = {"elite_fraction": 0.1, "num_evals": 1, "synch_period": 10}
+
+
+def pderl_settings(cfg: "RunConfig") -> dict[str, Any]:
+    """Every PDERL setting of a run, the per-task ones resolved (what the run uses)."""
+    p = cfg.pderl
+    task = PDERL_TASK_DEFAULTS.get(task_name(cfg.env), PDERL_OTHER_TASKS)
+    out = {f.name: getattr(p, f.name) for f in fields(p)}
+    for k, v in task.items():
+        if out[k] is None:
+            out[k] = v
+    return out
+
+
+@dataclass(frozen=True)
+class ERLRe2Config:
+    """ERL-Re2 (Hao et al., ICLR 2023) (algo 'erl-re2'; ignored otherwise).
+
+    Defaults are the authors' (``yeshenpy/ERL-Re2``) as its ``run.sh`` runs it (``-OFF_TYPE=1
+    -pr=64 -pop_size=5 -prob_reset_and_sup=0.05 -time_steps=200 -theta=0.5 -frac=0.7
+    -gamma=0.99 -TD3_noise=0.2 -EA -RL -K=1 -actor_alpha=1.0 -EA_actor_alpha=1.0 -tau=0.005``);
+    ``parameters.py`` for the rest (elite fraction, evaluations, probabilities, batch 128,
+    the embedding width ``ls`` = 300, the per-task synchronisation, ``init_steps`` 10,000 =
+    our ``td3.learning_starts`` default); ``core/ddpg.py`` for the networks, the learning
+    rates (1e-3 everywhere), the gradient clipping (10) and TD3's constants;
+    ``core/mod_neuro_evo.py`` for the head mutation's constants; ``core/agent.py`` for the
+    RL agent's exploration noise and the 5,000-transition training threshold. The learner
+    is :class:`terl_ray.core.erl_re2_learner.ERLRe2Learner`, not TERL's TD3 (``td3.*`` other
+    than ``learning_starts``, ``buffer_capacity``, ``sample_chunk``, ``device`` and
+    ``torch_threads`` does not apply).
+    """
+
+    pop_size: int = 5
+    """EA heads k (run.sh -pop_size=5); the RL agent is one more individual."""
+    elite_fraction: float = 0.2
+    """Fraction of k kept as elites, int(fraction * k) >= 1 (parameters.py: 0.2)."""
+    num_evals: int = 1
+    """Episodes per full-episode fitness evaluation (parameters.py num_evals = 1)."""
+    synch_period: int | None = None
+    """The RL head replaces the worst member every this many generations (parameters.py:
+    HalfCheetah, Hopper, Ant, Walker2d, Humanoid 1; else 10). None = the task's value."""
+    theta: float = 0.5
+    """Probability that a generation's fitness is full episodes; otherwise a short rollout
+    of time_steps steps plus the PeVFA's estimate of the rest (run.sh -theta=0.5)."""
+    time_steps: int = 200
+    """H, the steps of a short fitness rollout (run.sh -time_steps=200)."""
+    tournament_size: int = 3
+    """Entrants per selection tournament (mod_neuro_evo.py SSNE.epoch: 3)."""
+    crossover_prob: float = 0.0
+    """Probability of crossing selected members (parameters.py 0.0; only 0.0 is offered:
+    their code would distil there, which their heads cannot run)."""
+    mutation_prob: float = 0.9
+    """Probability that a head other than the new elites is mutated (parameters.py 0.9)."""
+    mut_strength: float = 0.1
+    """Std of a normal mutation relative to the weight (mutate_inplace: mut_strength = 0.1)."""
+    super_mut_strength: float = 10.0
+    """Std of a super mutation relative to the weight (mutate_inplace: 10)."""
+    prob_reset_and_sup: float = 0.05
+    """Probability of a super mutation of a row, and again of a reset (run.sh 0.05)."""
+    frac: float = 0.7
+    """Fraction of a mutated row's weights that change (run.sh -frac=0.7)."""
+    weight_clamp: float = 1_000_000.0
+    """Mutated rows are clipped to [-clamp, clamp] (mutate_inplace: 1000000)."""
+    K: int = 1
+    """Policies whose PeVFA value trains the encoder at each actor step (run.sh -K=1)."""
+    actor_alpha: float = 1.0
+    """Weight of the RL actor's loss in the encoder's loss (run.sh -actor_alpha=1.0)."""
+    ea_actor_alpha: float = 1.0
+    """Weight of the PeVFA term in the encoder's loss (run.sh -EA_actor_alpha=1.0)."""
+    pr: int = 64
+    """Width of the PeVFA's policy embedding (run.sh -pr=64)."""
+    encoder_sizes: tuple[int, ...] = (400, 300)
+    """Widths of the shared state encoder; the last is the embedding width ls (ddpg.py
+    shared_state_embedding: 400, args.ls = 300)."""
+    critic_sizes: tuple[int, ...] = (400, 300)
+    """Hidden widths of each of TD3's twin critics (ddpg.py Critic: 400, 300)."""
+    pevfa_sizes: tuple[int, ...] = (400, 300)
+    """Hidden widths of each PeVFA value branch (ddpg.py Policy_Value_Network: 400, 300)."""
+    layer_norm: bool = True
+    """The authors' LayerNorm after every hidden layer of encoder, critic and PeVFA (use_ln)."""
+    lr: float = 1e-3
+    """Adam rate of the RL head, encoder, critic and PeVFA (ddpg.py TD3: 1e-3 each)."""
+    batch_size: int = 128
+    """Transitions per update (parameters.py batch_size = 128)."""
+    discount: float = 0.99
+    """gamma of the TD targets and of the short rollouts' returns (run.sh -gamma=0.99)."""
+    tau: float = 0.005
+    """Polyak rate of every target network (run.sh -tau=0.005)."""
+    policy_noise: float = 0.2
+    """Std of the target smoothing noise, fraction of max_action (run.sh -TD3_noise=0.2)."""
+    noise_clip: float = 0.5
+    """Clip of the target smoothing noise, fraction of max_action (TD3.train noise_clip=0.5)."""
+    policy_delay: int = 2
+    """Head and encoder steps on every policy_delay-th update of a call (TD3.train policy_freq=2)."""
+    grad_clip: float = 10.0
+    """Gradient norm clip of every network's step (clip_grad_norm_(..., 10))."""
+    train_min_buffer: int = 5000
+    """Training needs this many transitions in the buffer (agent.py train_ddpg: >= 5000)."""
+    rl_sigma: float = 0.1
+    """Gaussian exploration noise of the RL agent, fraction of max_action (agent.py:
+    N(0, 0.1) on actions in [-1, 1])."""
+
+
+#: parameters.py: tasks whose RL head is injected every generation; others every 10.
+ERL_RE2_SYNCH_EVERY_GENERATION = ("HalfCheetah", "Hopper", "Ant", "Walker2d", "Humanoid")
+
+
+def erl_re2_settings(cfg: "RunConfig") -> dict[str, Any]:
+    """Every ERL-Re2 setting of a run, the per-task one resolved; ``init_steps`` is
+    ``td3.learning_starts`` (parameters.py init_steps = 10000, our default)."""
+    e = cfg.erl_re2
+    out = {f.name: getattr(e, f.name) for f in fields(e)}
+    if out["synch_period"] is None:
+        out["synch_period"] = 1 if task_name(cfg.env) in ERL_RE2_SYNCH_EVERY_GENERATION else 10
+    out["init_steps"] = int(cfg.td3.learning_starts)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def section_of(algo: str) -> str:
+    """The config section of a population method: 'erl-re2' -> 'erl_re2'."""
+    return algo.replace("-", "_")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """One TERL run: the task, the budget and the service around the algorithm."""
 
@@ -309,7 +496,8 @@ class RunConfig:
     """Master seed; every other seed is derived from it."""
     algo: str = "terl"
     """Algorithm: 'terl' (population), 'td3' (single-agent baseline on the same learner),
-    the evolutionary baselines 'erl' (ERL, TD3 variant) and 'cemrl' (CEM-RL), or the
+    the evolutionary baselines 'erl' (ERL, TD3 variant), 'cemrl' (CEM-RL), 'pderl' (PDERL,
+    TD3 variant) and 'erl-re2' (ERL-Re2), or the
     RLlib baselines 'ppo' and 'sac'."""
     schedule: str = "parallel"
     """'sequential' (Algorithm 1 one evaluation at a time) or 'parallel'."""
@@ -331,13 +519,17 @@ class RunConfig:
     """ERL settings (algo 'erl' only)."""
     cemrl: CEMRLConfig = field(default_factory=CEMRLConfig)
     """CEM-RL settings (algo 'cemrl' only)."""
+    pderl: PDERLConfig = field(default_factory=PDERLConfig)
+    """PDERL settings (algo 'pderl' only)."""
+    erl_re2: ERLRe2Config = field(default_factory=ERLRe2Config)
+    """ERL-Re2 settings (algo 'erl-re2' only)."""
 
 
 SCHEDULES = ("sequential", "parallel")
 TD3_PRECISIONS = ("float32", "bf16")
-ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl")
+ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
 #: Population methods run by the generation loop (terl_ray.core.generations).
-GENERATION_ALGOS = ("erl", "cemrl")
+GENERATION_ALGOS = ("erl", "cemrl", "pderl", "erl-re2")
 SAC_REPLAYS = ("uniform", "prioritized")
 
 
@@ -438,6 +630,11 @@ def validate(cfg: RunConfig) -> RunConfig:
     _validate_rllib(cfg.rllib)
     _validate_erl(cfg.erl)
     _validate_cemrl(cfg.cemrl)
+    _validate_pderl(cfg.pderl)
+    _validate_erl_re2(cfg.erl_re2)
+    if cfg.algo == "erl-re2" and t.random_steps:
+        _fail("td3.random_steps", t.random_steps, "use 0 with algo 'erl-re2': its RL agent takes uniform random "
+              "actions for its first td3.learning_starts steps itself (the authors' init_steps)")
     if cfg.algo in GENERATION_ALGOS and t.random_steps:
         _fail("td3.random_steps", t.random_steps, f"use 0 with algo {cfg.algo!r} (its authors take no random steps)")
     return cfg
@@ -491,6 +688,68 @@ def _validate_cemrl(c: CEMRLConfig) -> None:
         _fail("cemrl.antithetic", c.antithetic, "antithetic sampling needs an even cemrl.pop_size (or set it false)")
     if c.n_episodes < 1:
         _fail("cemrl.n_episodes", c.n_episodes, "use at least 1 episode per evaluation")
+
+
+def _validate_pderl(p: PDERLConfig) -> None:
+    if p.pop_size < 2:
+        _fail("pderl.pop_size", p.pop_size, "use at least 2 EA actors (authors: 10)")
+    if p.elite_fraction is not None and not (0.0 < p.elite_fraction < 1.0 and int(p.elite_fraction * p.pop_size) < p.pop_size):
+        _fail("pderl.elite_fraction", p.elite_fraction, "use a fraction in (0, 1) that leaves a non-elite member, or null for the task's value")
+    for name in ("num_evals", "synch_period"):
+        v = getattr(p, name)
+        if v is not None and v < 1:
+            _fail(f"pderl.{name}", v, "use a positive integer, or null for the task's value")
+    if p.tournament_size < 1:
+        _fail("pderl.tournament_size", p.tournament_size, "use a positive tournament size (authors: 3)")
+    if p.crossover_prob != 0.0:
+        _fail("pderl.crossover_prob", p.crossover_prob, "only 0.0 (the authors' value) is offered: selected members "
+              "are not distilled among themselves")
+    if not 0.0 <= p.mutation_prob <= 1.0:
+        _fail("pderl.mutation_prob", p.mutation_prob, "use a probability in [0, 1]")
+    for name in ("mutation_mag", "sensitivity_floor", "distil_lr", "rl_sigma"):
+        if not getattr(p, name) >= 0:
+            _fail(f"pderl.{name}", getattr(p, name), "use a non-negative number")
+    for name in ("mutation_batch_size", "genetic_memory", "distil_epochs", "distil_batch_size"):
+        if getattr(p, name) < 1:
+            _fail(f"pderl.{name}", getattr(p, name), "use a positive integer")
+    if p.genetic_memory < 2:
+        _fail("pderl.genetic_memory", p.genetic_memory, "use at least 2 transitions (authors: 8000)")
+
+
+def _validate_erl_re2(e: ERLRe2Config) -> None:
+    if e.pop_size < 2:
+        _fail("erl_re2.pop_size", e.pop_size, "use at least 2 EA heads (authors' run.sh: 5)")
+    if not (0.0 < e.elite_fraction < 1.0 and int(e.elite_fraction * e.pop_size) < e.pop_size):
+        _fail("erl_re2.elite_fraction", e.elite_fraction, "use a fraction in (0, 1) that leaves a non-elite member")
+    for name in ("num_evals", "time_steps", "tournament_size", "K", "pr", "batch_size", "policy_delay"):
+        if getattr(e, name) < 1:
+            _fail(f"erl_re2.{name}", getattr(e, name), "use a positive integer")
+    if e.K > e.pop_size + 1:
+        _fail("erl_re2.K", e.K, "use at most pop_size + 1 policies (the population and the RL agent)")
+    if e.synch_period is not None and e.synch_period < 1:
+        _fail("erl_re2.synch_period", e.synch_period, "use a positive integer, or null for the task's value")
+    for name in ("theta", "mutation_prob", "prob_reset_and_sup", "frac"):
+        if not 0.0 <= getattr(e, name) <= 1.0:
+            _fail(f"erl_re2.{name}", getattr(e, name), "use a probability / fraction in [0, 1]")
+    if 2 * e.prob_reset_and_sup > 1.0:
+        _fail("erl_re2.prob_reset_and_sup", e.prob_reset_and_sup, "use at most 0.5 (super mutation + reset)")
+    if e.crossover_prob != 0.0:
+        _fail("erl_re2.crossover_prob", e.crossover_prob, "only 0.0 (the authors' value) is offered")
+    for name in ("encoder_sizes", "critic_sizes", "pevfa_sizes"):
+        v = getattr(e, name)
+        if not v or any(int(h) < 1 for h in v):
+            _fail(f"erl_re2.{name}", v, "give positive layer widths, e.g. [400, 300]")
+    for name in ("lr", "tau", "grad_clip"):
+        if not getattr(e, name) > 0:
+            _fail(f"erl_re2.{name}", getattr(e, name), "use a positive number")
+    if not 0.0 <= e.discount <= 1.0:
+        _fail("erl_re2.discount", e.discount, "use a value in [0, 1], e.g. 0.99")
+    for name in ("mut_strength", "super_mut_strength", "policy_noise", "noise_clip", "actor_alpha", "ea_actor_alpha",
+                 "rl_sigma", "train_min_buffer"):
+        if getattr(e, name) < 0:
+            _fail(f"erl_re2.{name}", getattr(e, name), "use a non-negative number")
+    if not isinstance(e.layer_norm, bool):
+        _fail("erl_re2.layer_norm", e.layer_norm, "use true or false")
 
 
 def _validate_rllib(x: RLlibConfig) -> None:
@@ -649,6 +908,9 @@ def field_help(cls: type) -> dict[str, str]:
 
 __all__ = [
     "CEMRLConfig",
+    "ERLRe2Config",
+    "PDERLConfig",
+    "PDERL_TASK_DEFAULTS",
     "ConfigError",
     "ERLConfig",
     "ERL_TASK_DEFAULTS",
@@ -660,6 +922,9 @@ __all__ = [
     "TD3Config",
     "TERLConfig",
     "cemrl_settings",
+    "erl_re2_settings",
+    "pderl_settings",
+    "section_of",
     "erl_settings",
     "field_help",
     "from_dict",

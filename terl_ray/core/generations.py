@@ -85,6 +85,22 @@ class Rollout(dict):
     """One evaluation asked by a method: individual, episodes, noise, actor (or None)."""
 
 
+_ROLLOUT_OPTIONS = ("keep_obs", "max_steps", "discount", "random_actions")
+
+
+def _rollout_options(job: Rollout) -> tuple:
+    """``Individual.rollout``'s optional arguments after ``key``, positionally (Ray actor
+    calls take them so too); none when the method asked for none."""
+    opts = job.get("options") or {}
+    unknown = set(opts) - set(_ROLLOUT_OPTIONS)
+    if unknown:
+        raise TypeError(f"unknown rollout options {sorted(unknown)}: use {', '.join(_ROLLOUT_OPTIONS)}")
+    if not opts:
+        return ()
+    defaults = {"keep_obs": False, "max_steps": None, "discount": None, "random_actions": False}
+    return tuple(opts.get(k, defaults[k]) for k in _ROLLOUT_OPTIONS)
+
+
 class Ops:
     """What a method may ask of the population during a generation (see the module doc).
 
@@ -105,8 +121,12 @@ class Ops:
         return min(self._loop.t, int(self._loop.cfg.td3.buffer_capacity))
 
     @staticmethod
-    def rollout(individual: int, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None) -> Rollout:
-        return Rollout(individual=int(individual), episodes=int(episodes), sigma=float(sigma), actor=actor)
+    def rollout(individual: int, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None,
+                **options: Any) -> Rollout:
+        """One evaluation; ``options`` are :meth:`Individual.rollout`'s (``keep_obs``,
+        ``max_steps``, ``discount``, ``random_actions``)."""
+        return Rollout(individual=int(individual), episodes=int(episodes), sigma=float(sigma), actor=actor,
+                       options=options)
 
     def rollouts(self, jobs: Sequence[Rollout]) -> list[dict]:
         """Run every rollout at once (``Individual.rollout``); their steps count toward t.
@@ -116,7 +136,7 @@ class Ops:
         batch = loop._batches
         loop._batches += 1
         res = loop._gather([pop.submit(j["individual"], "rollout", j["episodes"], j["sigma"], j["actor"],
-                                       ("gen", loop.method.generation, batch, k))
+                                       ("gen", loop.method.generation, batch, k), *_rollout_options(j))
                             for k, j in enumerate(jobs)])
         self._loop.t += sum(int(r["steps"]) for r in res)
         return res
@@ -133,6 +153,12 @@ class Ops:
 
     def call(self, individual: int, method: str, *args: Any) -> Any:
         return self._loop._gather([self._loop.pop.submit(int(individual), method, *args)])[0]
+
+    def calls(self, calls: Sequence[tuple]) -> list[Any]:
+        """Several calls ``(individual, method, *args)`` launched at once (e.g. PDERL's
+        offspring on the members' workers while the RL agent trains), then gathered."""
+        pop = self._loop.pop
+        return self._loop._gather([pop.submit(int(c[0]), c[1], *c[2:]) for c in calls])
 
     def call_all(self, individuals: Iterable[int], method: str, *args: Any) -> list[Any]:
         pop = self._loop.pop

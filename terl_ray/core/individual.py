@@ -78,13 +78,20 @@ class Individual:
         self.env = make_env(cfg.env, seeds["env"])
         self.test_env = make_env(cfg.env, seeds["test_env"])
         self.rng = np.random.default_rng(seeds["rng"])
-        self.learner = TD3Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3, seeds["net"])
+        if cfg.algo == "erl-re2":  # the shared encoder, heads, critic and PeVFA of ERL-Re2
+            from terl_ray.core.erl_re2_learner import ERLRe2Learner
+
+            self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
+                                         cfg.td3.device, seeds["net"])
+        else:
+            self.learner = TD3Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3, seeds["net"])
         self.episodes = 0
         self.env_steps = 0
         self.updates_done = 0
         # Wall time split: inside buffer calls (Ray transfers under Ray) vs everything else.
         self.timing = {"buffer_s": 0.0, "busy_s": 0.0}
         self._depth = 0
+        self._extra: dict[str, Any] = {}  # what the last _episode measured beside its transitions
 
     def ping(self) -> int:
         """Liveness check used by the Ray population before restoring an actor."""
@@ -129,19 +136,28 @@ class Individual:
             return float(added[0]), int(added[1])
         return fitness, steps
 
-    def _episode(self, sigma: float, random_actions: bool = False) -> tuple[float, int, dict[str, np.ndarray]]:
+    def _episode(self, sigma: float, random_actions: bool = False, max_steps: int | None = None,
+                 discount: float | None = None) -> tuple[float, int, dict[str, np.ndarray]]:
         """One episode with Gaussian noise N(0, sigma * max_action) (none when sigma = 0);
-        returns (return, steps, the episode's transitions), nothing stored yet."""
+        returns (return, steps, the episode's transitions), nothing stored yet.
+
+        ``max_steps`` cuts the episode after that many steps (ERL-Re2's short fitness
+        rollouts); the transitions keep their ``terminated`` flags. The episode dict then
+        also holds ``"cut"`` (whether it was cut, i.e. did not end by itself first, or
+        ended exactly at the cut) and ``"last_obs"`` (the observation after the last
+        step); with ``discount`` it holds ``"discounted"``, sum_t discount^t r_t."""
         env, pol = self.env, self.learner
         obs, _ = env.reset()
         cap = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 100_000
+        if max_steps is not None:
+            cap = min(cap, int(max_steps))
         O = np.empty((cap, self.spec.obs_dim), np.float32)
         A = np.empty((cap, self.spec.act_dim), np.float32)
         R = np.empty((cap, 1), np.float32)
         N = np.empty((cap, self.spec.obs_dim), np.float32)
         T = np.zeros((cap, 1), np.float32)
         low, high = np.asarray(self.spec.act_low, np.float32), np.asarray(self.spec.act_high, np.float32)
-        fitness, steps = 0.0, 0
+        fitness, steps, disc, weight = 0.0, 0, 0.0, 1.0
         while True:
             if random_actions:
                 a = self.rng.uniform(low, high).astype(np.float32)
@@ -155,13 +171,26 @@ class Individual:
             O[steps], A[steps], R[steps, 0], N[steps] = obs, a, r, next_obs
             T[steps, 0] = float(terminated)  # truncation keeps T = 0: still bootstraps
             fitness += float(r)
+            if discount is not None:
+                disc += weight * float(r)
+                weight *= discount
             steps += 1
             obs = next_obs
+            if max_steps is not None and steps >= max_steps:
+                break
             if terminated or truncated:
                 break
         episode = {"obs": O[:steps], "act": A[:steps], "rew": R[:steps], "next_obs": N[:steps], "term": T[:steps]}
         self._check_finite("observation", episode["obs"], episode["next_obs"])
         self._check_finite("reward", episode["rew"], fitness)
+        extra = {}
+        if max_steps is not None:
+            # agent.py evaluate: the bootstrap is added whenever H steps were taken, even when
+            # the H-th step also ended the episode.
+            extra = {"cut": steps >= max_steps, "last_obs": np.array(obs, np.float32)}
+        if discount is not None:
+            extra["discounted"] = disc
+        self._extra = extra
         return fitness, steps, episode
 
     def _store(self, episodes: list[dict[str, np.ndarray]], key: Any = None, fitness: float = 0.0) -> Any:
@@ -177,7 +206,9 @@ class Individual:
         return added
 
     @_busy
-    def rollout(self, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None, key: Any = None) -> dict:
+    def rollout(self, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None, key: Any = None,
+                keep_obs: bool = False, max_steps: int | None = None, discount: float | None = None,
+                random_actions: bool = False) -> dict:
         """Load ``actor`` (a flat vector; None keeps this individual's own), play ``episodes``
         episodes with noise ``sigma`` (0: noise-free, the EA fitness of ERL and CEM-RL) and
         store them all in the buffer in one call under ``key`` (the generation loop's
@@ -186,29 +217,139 @@ class Individual:
         that attempt's fitness and steps (``returns`` and ``episode_steps`` None,
         ``retried`` True), so the buffer holds exactly the steps the loop counts.
 
+        Options of the other methods: ``keep_obs`` also returns the observations of every
+        step (``"obs"``, PDERL's genetic memory); ``max_steps`` cuts each episode after
+        that many steps and ``discount`` returns each episode's discounted return
+        (ERL-Re2's short fitness rollouts: ``"discounted"``, ``"cut"``, ``"last_obs"``, one
+        entry per episode); ``random_actions`` plays uniform random actions (ERL-Re2's RL
+        agent before its ``init_steps``). On a retried call these come from the retry's
+        own episodes (the buffer keeps the first attempt's transitions and step count).
+
         Raises:
             NonFiniteError: as :meth:`evaluate`; nothing of the rollout enters the buffer.
         """
         if actor is not None:
             self.set_actor(actor)
-        runs = [self._episode(sigma) for _ in range(int(episodes))]
+        runs, extras = [], []
+        for _ in range(int(episodes)):
+            runs.append(self._episode(sigma, random_actions, max_steps, discount))
+            extras.append(self._extra)
         returns = [float(r[0]) for r in runs]
         fitness = float(np.mean(returns))
         added = self._store([r[2] for r in runs], key, fitness)
+        out: dict[str, Any] = {}
+        if keep_obs:
+            out["obs"] = np.concatenate([r[2]["obs"] for r in runs])
+        for name in ("cut", "last_obs", "discounted"):
+            if extras and name in extras[0]:
+                out[name] = [e[name] for e in extras]
         if isinstance(added, tuple):
             return {"fitness": float(added[0]), "returns": None, "steps": int(added[1]), "episode_steps": None,
-                    "retried": True}
+                    "retried": True, **out}
         return {"fitness": fitness, "returns": returns, "steps": int(sum(r[1] for r in runs)),
-                "episode_steps": [int(r[1]) for r in runs]}
+                "episode_steps": [int(r[1]) for r in runs], **out}
 
-    def _sample_chunks(self, num_updates: int):
+    def _sample_chunks(self, num_updates: int, batch_size: int | None = None):
         """Batches for ``num_updates`` updates, ``td3.sample_chunk`` at a time (one buffer
         call each), seeded from this individual's generator as :meth:`train` does."""
         done, chunk = 0, self.cfg.td3.sample_chunk
+        bs = int(batch_size or self.cfg.td3.batch_size)
         while done < num_updates:
             k = min(chunk, num_updates - done)
-            yield self._buffer_call("sample_many", k, self.cfg.td3.batch_size, int(self.rng.integers(0, 2**63 - 1)))
+            yield self._buffer_call("sample_many", k, bs, int(self.rng.integers(0, 2**63 - 1)))
             done += k
+
+    # ----------------------------------------------------------------- PDERL
+
+    @_busy
+    def pderl_targets(self, jobs: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+        """PDERL's imitation targets on the RL agent, which holds the critic: for each
+        (better parent, other parent, states), each state's normalised action of the parent
+        whose action Q1 values higher (:func:`~terl_ray.algorithms.pderl_operators.choose_targets`)."""
+        from terl_ray.algorithms.operators import actor_layout
+        from terl_ray.algorithms.pderl_operators import choose_targets
+
+        lrn = self.learner
+        if lrn.critic is None:
+            raise RuntimeError("this individual released its critic: only the RL agent chooses PDERL's targets")
+        layout = actor_layout(self.spec.obs_dim, self.spec.act_dim, self.cfg.td3.hidden_sizes)
+        low, high = np.asarray(self.spec.act_low, np.float32), np.asarray(self.spec.act_high, np.float32)
+        scale, bias = (high - low) / 2, (high + low) / 2
+
+        def q1_of(obs: np.ndarray, a: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                o = torch.as_tensor(np.asarray(obs, np.float32), device=lrn.device)
+                act = torch.as_tensor(a * scale + bias, device=lrn.device)
+                return lrn.critic.q1(o, act).cpu().numpy()
+
+        out = []
+        for x1, x2, states in jobs:
+            for x in (x1, x2):
+                self._check_finite("actor weights received", x)
+            out.append(choose_targets(x1, x2, layout, states, q1_of))
+        return out
+
+    @_busy
+    def pderl_offspring(self, job: dict, settings: dict) -> dict:
+        """One slot of PDERL's epoch on this worker: the distillation (when ``job`` has
+        ``targets``: ``x`` is the less fit parent, ``states`` the child's memory), then the
+        proximal mutation (when it has ``mutation_states``), with numpy draws seeded by
+        ``job["seed"]`` (:mod:`terl_ray.algorithms.pderl_operators`). Returns ``{"x": the
+        new actor, "stats": what each operator did}``."""
+        from terl_ray.algorithms.operators import actor_layout
+        from terl_ray.algorithms.pderl_operators import distill, proximal_mutation
+
+        layout = actor_layout(self.spec.obs_dim, self.spec.act_dim, self.cfg.td3.hidden_sizes)
+        rng = np.random.default_rng(int(job["seed"]))
+        x = np.asarray(job["x"], np.float32)
+        self._check_finite("actor weights received", x)
+        stats: dict[str, Any] = {}
+        if "targets" in job:
+            x, stats["distillation"] = distill(x, layout, job["states"], job["targets"], rng, settings["distil_epochs"],
+                                               settings["distil_batch_size"], settings["distil_lr"])
+        if "mutation_states" in job:
+            x, stats["mutation"] = proximal_mutation(x, layout, job["mutation_states"], settings["mutation_mag"], rng,
+                                                     settings["sensitivity_floor"])
+        self._check_finite("actor weights", x)
+        return {"x": x, "stats": stats}
+
+    # ----------------------------------------------------------------- ERL-Re2
+
+    def re2_encoder(self) -> np.ndarray:
+        """ERL-Re2: the shared encoder's parameters as one vector (the RL agent's)."""
+        flat = self.learner.get_encoder()
+        self._check_finite("encoder weights", flat)
+        return flat
+
+    def re2_head(self) -> np.ndarray:
+        """ERL-Re2: this learner's (the RL agent's) linear head as one vector."""
+        flat = self.learner.get_head()
+        self._check_finite("actor weights", flat)
+        return flat
+
+    @_busy
+    def re2_bootstrap(self, obs: list[np.ndarray], heads: list[np.ndarray]) -> list[float]:
+        """ERL-Re2: the PeVFA's bootstrap ``min(Q1, Q2)(s, pi(s), theta)`` of each short
+        rollout's last state, for its head theta on the current encoder."""
+        vals = self.learner.pevfa_values(np.asarray(obs, np.float32), np.asarray(heads, np.float32))
+        self._check_finite("PeVFA value", vals)
+        return [float(v) for v in vals]
+
+    @_busy
+    def re2_train(self, num_updates: int, ea_heads: np.ndarray, evo_active: bool) -> int:
+        """ERL-Re2: one ``TD3.train`` call of ``num_updates`` updates (PeVFA, critic, and on
+        every other one the RL head and the shared encoder) on batches of
+        ``erl_re2.batch_size`` from the shared buffer, the EA heads fixed."""
+        heads = np.asarray(ea_heads, np.float32)
+        self._check_finite("actor weights received", heads)
+        done = 0
+        for batches in self._sample_chunks(int(num_updates), self.cfg.erl_re2.batch_size):
+            done += self.learner.updates(batches, done, heads, bool(evo_active))
+            for name, v in self.learner.last_losses.items():
+                self._check_finite(name, v)
+            self._check_finite("actor weights", self.learner.get_actor_flat())
+        self.updates_done += done
+        return done
 
     @_busy
     def train_shared_critic(self, members: list[np.ndarray], critic_steps: int, actor_steps: int) -> list[np.ndarray]:
