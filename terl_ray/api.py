@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from terl_ray.core.policy import Policy
 
 #: The config sections that ``train`` takes as one dict each.
-SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl")
+SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl", "pderl", "erl_re2")
 
 ProgressFn = Callable[[int, dict], None]
 
@@ -104,6 +104,8 @@ def train(
     rllib: Mapping[str, Any] | None = None,
     erl: Mapping[str, Any] | None = None,
     cemrl: Mapping[str, Any] | None = None,
+    pderl: Mapping[str, Any] | None = None,
+    erl_re2: Mapping[str, Any] | None = None,
     config: RunConfig | Mapping[str, Any] | None = None,
     preset: str | None = None,
     out: str | Path | None = None,
@@ -123,7 +125,8 @@ def train(
         env: gymnasium id with a Box action space (default: the config's, Pendulum-v1).
         total_steps, seed, algo, schedule, checkpoint_every, keep_checkpoints: the
             top-level fields of :class:`~terl_ray.core.config.RunConfig`.
-        terl, td3, pso, resources, rllib, erl, cemrl: one dict per config section, e.g.
+        terl, td3, pso, resources, rllib, erl, cemrl, pderl, erl_re2: one dict per config
+            section (``erl_re2`` for ``algo='erl-re2'``), e.g.
             ``td3={"learning_starts": 500, "hidden_sizes": [64, 64]}``.
         config: instead of the keywords above, a whole ``RunConfig`` (or a dict in the
             YAML layout); giving both is an error.
@@ -160,7 +163,7 @@ def train(
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
         "checkpoint_every": checkpoint_every, "keep_checkpoints": keep_checkpoints,
         "terl": terl, "td3": td3, "pso": pso, "resources": resources, "rllib": rllib,
-        "erl": erl, "cemrl": cemrl,
+        "erl": erl, "cemrl": cemrl, "pderl": pderl, "erl_re2": erl_re2,
     })
     cfg = apply_algo(cfg, schedule_given)
     check_env(cfg.env)

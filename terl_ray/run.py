@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from terl_ray.core.config import GENERATION_ALGOS, ConfigError, RunConfig, load_yaml, merge, run_config, to_dict
+from terl_ray.core.config import (GENERATION_ALGOS, ConfigError, RunConfig, load_yaml, merge, run_config, section_of,
+                                  to_dict)
 from terl_ray.core.envs import check_env
 from terl_ray.core.progress import DEFAULT_EVERY_S
 
@@ -43,12 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run TERL (Two-stage Evolutionary RL) as a Ray population service.",
     )
     p.add_argument("--env", help="gymnasium id with a Box action space (quick preset: Pendulum-v1)")
-    p.add_argument("--algo", choices=["terl", "td3", "erl", "cemrl"],
+    p.add_argument("--algo", choices=["terl", "td3", "erl", "cemrl", "pderl", "erl-re2"],
                    help="terl (default), the td3 single-agent baseline, or the evolutionary baselines "
-                        "erl (ERL, TD3 variant) and cemrl (CEM-RL)")
+                        "erl (ERL, TD3 variant), cemrl (CEM-RL), pderl (PDERL, TD3 variant) and erl-re2 (ERL-Re2)")
     p.add_argument("--total-steps", type=int, help="total environment steps of all individuals")
-    p.add_argument("--pop-size", type=int, help="population size n (default 5; erl/cemrl: erl.pop_size / "
-                   "cemrl.pop_size, default 10)")
+    p.add_argument("--pop-size", type=int, help="population size n (default 5; erl/cemrl/pderl/erl-re2: that "
+                   "method's pop_size, default 10, 10, 10, 5)")
     p.add_argument("--seed", type=int, help="master seed (default 0)")
     p.add_argument("--ratio", type=float, help="exploration ratio in [0, 1] (default 0.25)")
     p.add_argument("--schedule", choices=["sequential", "parallel"], help="default parallel")
@@ -103,7 +104,7 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     if cfg.algo in GENERATION_ALGOS and args.pop_size is not None:
         # --pop-size of a population method is its own population size.
         overrides.pop("terl.pop_size", None)
-        overrides.setdefault(f"{cfg.algo}.pop_size", args.pop_size)
+        overrides.setdefault(f"{section_of(cfg.algo)}.pop_size", args.pop_size)
         cfg = run_config(merge({}, base), **overrides)
     return apply_algo(cfg, schedule_given="schedule" in overrides or "schedule" in base)
 

@@ -10,7 +10,7 @@ runs) holds run folders somewhere below it. :func:`load_runs` takes any mix of t
 
 The tidy frame has one row per test of the tested individual:
 
-    algorithm    config ``algo``: 'terl', 'td3', 'erl', 'cemrl', 'ppo', 'sac', ...
+    algorithm    config ``algo``: 'terl', 'td3', 'erl', 'cemrl', 'pderl', 'erl-re2', 'ppo', 'sac', ...
     variant      'terl' (default ratio 0.25), 'ratio=<r>' (other ratios),
                  'exploration-only' (ratio 1.0), 'exploitation-only' (ratio 0.0);
                  the algorithm's name for every other algorithm
@@ -174,8 +174,9 @@ def run_info(run_dir: str | Path) -> dict[str, Any]:
     terl = cfg.get("terl") if isinstance(cfg.get("terl"), dict) else {}
     ratio = terl.get("ratio", summary.get("ratio") if algo == "terl" else None)
     pop = terl.get("pop_size", summary.get("pop_size") if algo == "terl" else None)
-    if isinstance(cfg.get(algo), dict) and "pop_size" in cfg[algo]:  # erl, cemrl: their own section
-        pop = cfg[algo]["pop_size"]
+    section = str(algo).replace("-", "_")  # erl, cemrl, pderl, erl-re2 (erl_re2): their own section
+    if isinstance(cfg.get(section), dict) and "pop_size" in cfg[section]:
+        pop = cfg[section]["pop_size"]
     seed = cfg.get("seed", summary.get("seed"))
     s2 = stage2_start(p)
     return {

@@ -25,7 +25,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from terl_ray.core.config import RunConfig, to_dict
+from terl_ray.core.config import GENERATION_ALGOS, RunConfig, section_of, to_dict
 
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
 
@@ -366,7 +366,8 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
         "env": cfg.env,
         "algo": cfg.algo,
         "seed": cfg.seed,
-        "pop_size": getattr(cfg, cfg.algo).pop_size if cfg.algo in ("erl", "cemrl") else cfg.terl.pop_size,
+        "pop_size": (getattr(cfg, section_of(cfg.algo)).pop_size if cfg.algo in GENERATION_ALGOS
+                     else cfg.terl.pop_size),
         "ratio": cfg.terl.ratio,
         "schedule": cfg.schedule,
         "budget_steps": int(cfg.total_steps),

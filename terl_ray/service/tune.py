@@ -88,7 +88,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
 
 def trial_trainable(config: dict) -> None:
     """The Tune function trainable of every grid, chosen per trial by ``config["run"]["algo"]``:
-    terl/td3/erl/cemrl trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
+    terl/td3/erl/cemrl/pderl/erl-re2 trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
     (:func:`terl_ray.baselines.rllib.rllib_trainable`). So one grid may mix them."""
     from terl_ray.baselines import RLLIB_ALGOS
 

@@ -1,0 +1,207 @@
+"""PDERL and ERL-Re2 in process (no Ray): generation logs replayed by the independent
+checkers, determinism, checkpoint + resume equal to a straight run, config and CLI.
+
+Budgets are tiny: Pendulum-v1 (200-step episodes), 32-wide networks, populations of 4."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+
+import pytest
+
+from terl_ray.core.config import (ConfigError, ERLRe2Config, PDERLConfig, erl_re2_settings, field_help,
+                                  pderl_settings, run_config)
+from terl_ray.core.coordinator import LocalPopulation, list_checkpoints
+from terl_ray.core.generations import GenerationLoop, population_config, population_size, run_generations_local
+
+from .replay_erl_re2 import check_erl_re2_log
+from .replay_pderl import check_pderl_log
+from .replay_protocol import ReplayError
+
+BASE = {
+    "env": "Pendulum-v1",
+    "seed": 0,
+    "checkpoint_every": 1000,
+    "keep_checkpoints": 5,
+    "td3": {"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32, "buffer_capacity": 100_000},
+    "terl": {"test_every": 700, "test_episodes": 2},
+}
+PDERL_OVER = {"pderl": {"pop_size": 4, "synch_period": 2, "genetic_memory": 600, "distil_epochs": 2}}
+RE2_OVER = {"erl_re2": {"pop_size": 4, "encoder_sizes": [32, 24], "critic_sizes": [32, 32], "pevfa_sizes": [32, 32],
+                        "pr": 8, "batch_size": 32, "train_min_buffer": 500, "time_steps": 50, "synch_period": 2}}
+
+
+def cfg_of(algo, total_steps, **over):
+    data = {**BASE, **PDERL_OVER, **RE2_OVER, "algo": algo, "total_steps": total_steps}
+    return run_config(data, **over)
+
+
+def strip(events):
+    return [{k: v for k, v in e.items() if k != "wall_time"} for e in events
+            if e["kind"] not in ("checkpoint", "resumed")]
+
+
+def replay(events, cfg, complete=True):
+    if cfg.algo == "pderl":
+        s = pderl_settings(cfg)
+        return check_pderl_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
+                               s["tournament_size"], s["genetic_memory"], cfg.td3.learning_starts,
+                               cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
+    s = erl_re2_settings(cfg)
+    return check_erl_re2_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
+                             s["init_steps"], s["time_steps"], s["discount"], s["train_min_buffer"],
+                             cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
+
+
+@pytest.fixture(scope="module")
+def pderl_run(tmp_path_factory):
+    cfg = cfg_of("pderl", 3000)
+    d = tmp_path_factory.mktemp("pderl")
+    loop, ev = run_generations_local(cfg, run_dir=d)
+    return cfg, loop, ev, d
+
+
+@pytest.fixture(scope="module")
+def re2_run(tmp_path_factory):
+    cfg = cfg_of("erl-re2", 3000)
+    d = tmp_path_factory.mktemp("re2")
+    loop, ev = run_generations_local(cfg, run_dir=d)
+    return cfg, loop, ev, d
+
+
+def test_pderl_log_replays(pderl_run):
+    cfg, loop, ev, _ = pderl_run
+    out = replay(ev, cfg)
+    # 4 members x 200 + the RL episode = 1,000 steps a generation; 3 generations
+    assert out["generations"] == 3 and out["t"] == 3000 == loop.t
+    assert out["injections"] == 1 and out["updates"] == 3000  # learning from 1,000 > 400
+    assert out["distillations"] > 0 and out["mutations"] > 0
+    gens = [e for e in ev if e["kind"] == "generation"]
+    g = gens[1]
+    assert g["memory_after"][g["injected"]] == 400  # the RL agent's two episodes, with it
+    for slot, st in g["operator_stats"].items():
+        if "distillation" in st:
+            assert st["distillation"]["steps"] > 0
+        if int(slot) in g["mutated"]:
+            assert st["mutation"]["scaling_min"] >= 0.01 - 1e-8  # the floor (float32)
+    json.dumps(ev)
+
+
+def test_erl_re2_log_replays(re2_run):
+    cfg, loop, ev, _ = re2_run
+    out = replay(ev, cfg)
+    # two 200-step random RL episodes (init_steps 400), then the EA: every mode occurs
+    assert out["modes"]["warm-up"] == 2 and out["modes"]["short"] + out["modes"]["episode"] >= 2
+    assert out["injections"] >= 1 and out["updates"] > 0
+    tests = [e for e in ev if e["kind"] == "test"]
+    assert [e["actor"] for e in tests[:2]] == ["champion", "rl"] and tests[0]["t"] == tests[1]["t"]
+    json.dumps(ev)
+
+
+def test_replays_catch_tampered_logs(pderl_run, re2_run):
+    cfg, _, ev, _ = pderl_run
+    bad = [dict(e) for e in ev]
+    g = [e for e in bad if e["kind"] == "generation"][1]
+    g["distillations"] = [[s, b, a] for s, a, b in g["distillations"]] or [[0, 1, 2]]
+    with pytest.raises(ReplayError, match="distillations"):
+        replay(bad, cfg)
+    bad = [dict(e) for e in ev]
+    g = [e for e in bad if e["kind"] == "generation"][0]
+    g["memory_epoch"] = [m + 1 for m in g["memory_epoch"]]
+    with pytest.raises(ReplayError, match="memories"):
+        replay(bad, cfg)
+    rcfg, _, rev, _ = re2_run
+    bad = [dict(e) for e in rev]
+    g = next(e for e in bad if e["kind"] == "generation" and e["mode"] == "short")
+    g["fitness"] = [x + 1.0 for x in g["fitness"]]
+    with pytest.raises(ReplayError):
+        replay(bad, rcfg)
+    bad = [e for e in rev if not (e["kind"] == "test" and e["actor"] == "rl")]
+    with pytest.raises(ReplayError, match="misses a deployed actor"):
+        replay(bad, rcfg)
+
+
+@pytest.mark.parametrize("fixture", ["pderl_run", "re2_run"])
+def test_same_seed_same_log(fixture, request):
+    cfg, _, ev, _ = request.getfixturevalue(fixture)
+    _, again = run_generations_local(cfg, until_t=1)
+    n = len(strip(again))
+    assert strip(again) == strip(ev)[:n]
+
+
+@pytest.mark.parametrize("fixture", ["pderl_run", "re2_run"])
+def test_resume_from_checkpoint_equals_straight_run(fixture, request):
+    cfg, _, ev, run_dir = request.getfixturevalue(fixture)
+    ckpts = list_checkpoints(run_dir)
+    assert len(ckpts) >= 2
+    ckpt = ckpts[0]
+    st = json.loads((ckpt / "coordinator.json").read_text())
+    assert 0 < st["t"] < cfg.total_steps
+    loop = GenerationLoop(cfg, LocalPopulation(population_config(cfg)))
+    loop.load_checkpoint(ckpt)
+    rest = loop.run()
+    assert rest[0]["kind"] == "resumed" and rest[0]["t"] == st["t"]
+    straight = strip(ev)
+    assert strip(rest) == straight[len(straight) - len(strip(rest)):]
+
+
+def test_population_sizes():
+    assert population_size(cfg_of("pderl", 1000, **{"pderl.pop_size": 10})) == 11
+    assert population_size(cfg_of("erl-re2", 1000, **{"erl_re2.pop_size": 5})) == 6
+
+
+def test_authors_defaults():
+    s = pderl_settings(run_config({"algo": "pderl", "env": "Hopper-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.2, 3, 1)
+    s = pderl_settings(run_config({"algo": "pderl", "env": "Walker2d-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.2, 5, 1)
+    s = pderl_settings(run_config({"algo": "pderl", "env": "Reacher-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.2, 3, 10)
+    s = pderl_settings(run_config({"algo": "pderl", "env": "HalfCheetah-v5"}))
+    assert (s["elite_fraction"], s["num_evals"], s["synch_period"]) == (0.1, 1, 10)
+    assert (s["pop_size"], s["mutation_mag"], s["genetic_memory"], s["distil_epochs"], s["distil_batch_size"],
+            s["mutation_batch_size"], s["mutation_prob"]) == (10, 0.05, 8000, 12, 128, 256, 0.9)
+    r = erl_re2_settings(run_config({"algo": "erl-re2", "env": "HalfCheetah-v5"}))
+    assert r["synch_period"] == 1 and erl_re2_settings(run_config({"algo": "erl-re2", "env": "Swimmer-v5"}))["synch_period"] == 10
+    assert (r["pop_size"], r["theta"], r["time_steps"], r["frac"], r["prob_reset_and_sup"], r["K"], r["pr"],
+            r["encoder_sizes"], r["batch_size"], r["lr"], r["init_steps"], r["elite_fraction"]) == (
+        5, 0.5, 200, 0.7, 0.05, 1, 64, [400, 300], 128, 1e-3, 10_000, 0.2)
+
+
+def test_configs_document_every_field():
+    for cls, src in ((PDERLConfig, "parameters.py"), (ERLRe2Config, "run.sh")):
+        h = field_help(cls)
+        assert set(h) == {f.name for f in fields(cls)} and all(v.strip() for v in h.values())
+        assert src in cls.__doc__
+
+
+@pytest.mark.parametrize("over,field", [
+    ({"pderl.pop_size": 1}, "pderl.pop_size"),
+    ({"pderl.crossover_prob": 0.5}, "pderl.crossover_prob"),
+    ({"pderl.genetic_memory": 1}, "pderl.genetic_memory"),
+    ({"erl_re2.theta": 1.5}, "erl_re2.theta"),
+    ({"erl_re2.K": 9}, "erl_re2.K"),
+    ({"erl_re2.encoder_sizes": []}, "erl_re2.encoder_sizes"),
+    ({"algo": "erl-re2", "td3.random_steps": 100}, "td3.random_steps"),
+])
+def test_validation_names_the_field(over, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        run_config(over)
+
+
+def test_cli_algo_and_pop_size():
+    from terl_ray.run import build_parser, resolve_config
+
+    cfg = resolve_config(build_parser().parse_args(["--algo", "pderl", "--pop-size", "4"]))
+    assert cfg.algo == "pderl" and cfg.pderl.pop_size == 4
+    cfg = resolve_config(build_parser().parse_args(["--algo", "erl-re2", "--pop-size", "3"]))
+    assert cfg.algo == "erl-re2" and cfg.erl_re2.pop_size == 3
+
+
+def test_tune_bundles_count_the_individuals():
+    from terl_ray.core.config import to_dict
+    from terl_ray.service.tune import trial_bundles
+
+    assert len(trial_bundles(to_dict(cfg_of("pderl", 1000)))) == 1 + 5
+    assert len(trial_bundles(to_dict(cfg_of("erl-re2", 1000)))) == 1 + 5
