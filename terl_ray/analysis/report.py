@@ -45,18 +45,33 @@ from terl_ray.analysis.results import ABLATIONS, NoRunsError, final_returns, lis
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
                    "BipedalWalker", "LunarLander", "LunarLanderContinuous", "Pendulum"]
 
-#: Table 2 of the paper (1M steps, 5 seeds, MuJoCo v2): (mean, std) of TERL and TD3.
+#: Table 2 of the paper (1M steps, 5 seeds, MuJoCo v2): (mean, std) of every column, as
+#: printed there (its LunarLander row is the continuous task).
 PAPER_TABLE2 = {
-    "HalfCheetah": {"terl": (12632, 400), "td3": (11880, 1327), "ppo": (2660, 1251)},
-    "Swimmer": {"terl": (366, 2), "td3": (354, 19), "ppo": (246, 99)},
-    "Reacher": {"terl": (-3.7, 0.4), "td3": (-3.7, 0.5), "ppo": (-7.0, 1.1)},
-    "Hopper": {"terl": (3736, 24), "td3": (2900, 650), "ppo": (1656, 278)},
-    "Ant": {"terl": (6611, 291), "td3": (6552, 419), "ppo": (2872, 295)},
-    "Walker2d": {"terl": (6149, 219), "td3": (5386, 227), "ppo": (2822, 646)},
-    "BipedalWalker": {"terl": (311, 8), "td3": (304, 9), "ppo": (237, 15)},
-    "LunarLanderContinuous": {"terl": (277, 5), "td3": (273, 7), "ppo": (188, 24)},
-    "Pendulum": {"terl": (-148, 18), "td3": (-153, 24), "ppo": (-937, 156)},
+    "HalfCheetah": {"terl": (12632, 400), "erl": (8697, 108), "pderl": (10622, 221), "erl-re2": (9991, 2089),
+                    "td3": (11880, 1327), "ppo": (2660, 1251)},
+    "Swimmer": {"terl": (366, 2), "erl": (358, 4), "pderl": (347, 13), "erl-re2": (314, 88), "td3": (354, 19),
+                "ppo": (246, 99)},
+    "Reacher": {"terl": (-3.7, 0.4), "erl": (-4.3, 0.3), "pderl": (-4.6, 0.3), "erl-re2": (-7.3, 1.3),
+                "td3": (-3.7, 0.5), "ppo": (-7.0, 1.1)},
+    "Hopper": {"terl": (3736, 24), "erl": (1850, 608), "pderl": (3546, 97), "erl-re2": (3044, 130),
+               "td3": (2900, 650), "ppo": (1656, 278)},
+    "Ant": {"terl": (6611, 291), "erl": (4996, 1991), "pderl": (6116, 1075), "erl-re2": (7210, 93),
+            "td3": (6552, 419), "ppo": (2872, 295)},
+    "Walker2d": {"terl": (6149, 219), "erl": (1666, 835), "pderl": (5425, 696), "erl-re2": (5807, 582),
+                 "td3": (5386, 227), "ppo": (2822, 646)},
+    "BipedalWalker": {"terl": (311, 8), "erl": (-25, 31), "pderl": (54, 107), "erl-re2": (304, 11),
+                      "td3": (304, 9), "ppo": (237, 15)},
+    "LunarLanderContinuous": {"terl": (277, 5), "erl": (194, 34), "pderl": (248, 17), "erl-re2": (283, 4),
+                              "td3": (273, 7), "ppo": (188, 24)},
+    "Pendulum": {"terl": (-148, 18), "erl": (-581, 178), "pderl": (-564, 103), "erl-re2": (-201, 40),
+                 "td3": (-153, 24), "ppo": (-937, 156)},
 }
+
+#: The columns of the paper's Table 2, in its order (ERL and PDERL ran on DDPG there; ours
+#: run on TD3, see docs/erl-family.md).
+PAPER_COLUMNS = ("terl", "erl", "pderl", "erl-re2", "td3", "ppo")
+
 
 #: The evolutionary baselines, in the order of the paper's Table 2 (ERL, PDERL, ERL-Re2),
 #: then CEM-RL (compared in the paper's related work, not in its table).
@@ -71,16 +86,20 @@ _COLOURS = {
     "exploration-only": "tab:orange",
     "exploitation-only": "tab:cyan",
     "erl": "sienna",
+    "pderl": "darkgoldenrod",
+    "erl-re2": "darkslategrey",
     "cemrl": "darkviolet",
 }
 _SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "gold", "navy", "teal", "maroon"]
 
 #: Display names.
 _LABELS = {"terl": "TERL", "td3": "TD3", "ppo": "PPO", "sac": "SAC", "erl": "ERL (TD3)", "cemrl": "CEM-RL",
+           "pderl": "PDERL (TD3)", "erl-re2": "ERL-Re2",
            "exploration-only": "exploration only", "exploitation-only": "exploitation only"}
 
 FILES = {
     "table_md": "table2.md",
+    "paper_md": "table2_paper_layout.md",
     "table_csv": "table2.csv",
     "fig3": "fig3_learning_curves.png",
     "fig4": "fig4_exploration_stage.png",
@@ -516,10 +535,34 @@ def _paper_md(envs: Sequence[str]) -> str:
     rows = [e for e in envs if env_base(e) in PAPER_TABLE2]
     if not rows:
         return ""
-    lines = ["| environment | TERL (paper) | TD3 (paper) | PPO (paper) |", "|---|---:|---:|---:|"]
+    lines = ["| environment | " + " | ".join(f"{label(a)} (paper)" for a in PAPER_COLUMNS) + " |",
+             "|---|" + "---:|" * len(PAPER_COLUMNS)]
     for e in rows:
         p = PAPER_TABLE2[env_base(e)]
-        lines.append(f"| {e} | " + " | ".join(f"{p[a][0]:g} ± {p[a][1]:g}" for a in ("terl", "td3", "ppo")) + " |")
+        lines.append(f"| {e} | " + " | ".join(f"{p[a][0]:g} ± {p[a][1]:g}" for a in PAPER_COLUMNS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def paper_layout_md(table: pd.DataFrame) -> str:
+    """The paper's Table 2 layout filled from runs: one row per environment with runs, the
+    paper's six columns in its order (TERL, ERL, PDERL, ERL-Re2, TD3, PPO), each cell our
+    'mean ± std' (or '–' without runs) beside the paper's number for that cell."""
+    if table.empty:
+        return "_(no runs)_\n"
+    lines = ["| environment | " + " | ".join(label(a) for a in PAPER_COLUMNS) + " |",
+             "|---|" + "---:|" * len(PAPER_COLUMNS)]
+    for env in env_order(table["env"]):
+        sub = table[table["env"] == env].set_index("variant")
+        paper = PAPER_TABLE2.get(env_base(env), {})
+        cells = []
+        for a in PAPER_COLUMNS:
+            if a in sub.index:
+                r = sub.loc[a]
+                ours = f"{_fmt(r['mean'])} ± {_fmt(r['std'])}" if r["n_runs"] > 1 else f"{_fmt(r['mean'])} (1 seed)"
+            else:
+                ours = "–"
+            cells.append(f"{ours} (paper {paper[a][0]:g} ± {paper[a][1]:g})" if a in paper else ours)
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -548,6 +591,11 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                f"CSV: [{files['table_csv']}]({files['table_csv']}).\n")
     out.append(rep.table_md)
     out.append(_notes_md(rep.notes["table"]))
+    out.append("### In the paper's layout\n")
+    out.append("The paper's columns in its order, each cell our result beside the paper's (ERL and PDERL "
+               "ran on DDPG there, on TD3 here; ERL-Re2 reports the better of its champion and its RL "
+               f"agent at each test). File: [{files['paper_md']}]({files['paper_md']}).\n")
+    out.append(paper_layout_md(rep.table))
     paper = _paper_md(list(rep.table["env"].unique()) if not rep.table.empty else [])
     if paper:
         out.append("For reference, the paper's Table 2 (1M steps, 5 seeds, MuJoCo v2; not comparable to "
@@ -596,6 +644,7 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
 
     rep.table.to_csv(path("table_csv"), index=False)
     path("table_md").write_text(rep.table_md, encoding="utf-8")
+    path("paper_md").write_text(paper_layout_md(rep.table), encoding="utf-8")
     if not rep.ablation.empty:
         rep.ablation.to_csv(path("ablation_csv"), index=False)
         path("ablation_md").write_text(rep.ablation_md, encoding="utf-8")

@@ -218,7 +218,13 @@ def load_run(run_dir: str | Path) -> pd.DataFrame:
         "total_steps": info["total_steps"],
         "wall_time": tests["wall_time"].astype(float) if "wall_time" in tests else np.nan,
     })
-    return out[COLUMNS].sort_values("t", kind="stable").reset_index(drop=True)
+    out = out[COLUMNS].sort_values("t", kind="stable").reset_index(drop=True)
+    if out["t"].duplicated().any():
+        # One record per deployed actor at a test point (ERL-Re2: its champion and its RL
+        # agent): the run reports the better of them, as the authors' code does.
+        best = out.groupby("t", sort=True)["return_mean"].idxmax().to_numpy()
+        out = out.loc[best].reset_index(drop=True)
+    return out
 
 
 # --------------------------------------------------------------------------- many runs

@@ -359,7 +359,10 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
     split, kept for the scripts and tests that read it.
     """
     rows = test_rows(events)
-    final = _clean(rows[-1]["return_mean"]) if rows else None
+    # A method that deploys two actors (ERL-Re2: champion and RL agent) writes two records at
+    # a test point; it reports the better one, as its authors' code does.
+    last = [r["return_mean"] for r in rows if rows and r["t"] == rows[-1]["t"] and math.isfinite(r["return_mean"])]
+    final = _clean(max(last)) if last else (_clean(rows[-1]["return_mean"]) if rows else None)
     best = max((r["return_mean"] for r in rows if math.isfinite(r["return_mean"])), default=None)
     t = max((e.get("t", 0) for e in events), default=0)
     return {

@@ -281,12 +281,14 @@ def test_erl_grids():
 
     root = Path(__file__).resolve().parents[2] / "tune_configs"
     paper = load_experiment(root / "paper_erl.yaml").trials
-    assert len(paper) == 2 * 9 * 5 and {c.algo for c in paper} == {"erl", "cemrl"}
+    assert len(paper) == 4 * 9 * 5 and {c.algo for c in paper} == {"erl", "cemrl", "pderl", "erl-re2"}
     assert {c.env for c in paper} == {"HalfCheetah-v5", "Swimmer-v5", "Reacher-v5", "Hopper-v5", "Ant-v5",
                                       "Walker2d-v5", "BipedalWalker-v3", "LunarLanderContinuous-v3", "Pendulum-v1"}
-    assert all(c.total_steps == 1_000_000 and c.erl.pop_size == 10 and c.cemrl.pop_size == 10 for c in paper)
+    assert all(c.total_steps == 1_000_000 and c.erl.pop_size == 10 and c.cemrl.pop_size == 10
+               and c.pderl.pop_size == 10 and c.erl_re2.pop_size == 5 for c in paper)
     smoke = load_experiment(root / "erl_family_smoke.yaml").trials
-    assert sorted((c.algo, c.seed) for c in smoke) == [("cemrl", 0), ("cemrl", 1), ("erl", 0), ("erl", 1)]
+    assert sorted((c.algo, c.seed) for c in smoke) == [(a, s) for a in ("cemrl", "erl", "erl-re2", "pderl")
+                                                       for s in (0, 1)]
 
 
 def test_rollout_is_idempotent_per_key():

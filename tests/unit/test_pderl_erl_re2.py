@@ -205,3 +205,36 @@ def test_tune_bundles_count_the_individuals():
 
     assert len(trial_bundles(to_dict(cfg_of("pderl", 1000)))) == 1 + 5
     assert len(trial_bundles(to_dict(cfg_of("erl-re2", 1000)))) == 1 + 5
+
+
+def test_report_table2_in_the_papers_layout(pderl_run, re2_run, tmp_path):
+    from terl_ray.analysis.report import build, paper_layout_md, variant_order, write_report
+    from terl_ray.core.outputs import finish_run, write_config, write_tests_csv
+
+    runs = tmp_path / "runs"
+    for cfg, _, ev, _ in (pderl_run, re2_run):
+        d = runs / cfg.algo
+        d.mkdir(parents=True)
+        write_config(d, cfg)
+        write_tests_csv(d, ev)
+        finish_run(d, cfg, ev, 1.0)
+    rep = build(runs)
+    header = rep.table_md.splitlines()[0]
+    assert "PDERL (TD3)" in header and "ERL-Re2" in header
+    assert variant_order(["td3", "erl-re2", "terl", "pderl", "erl", "ppo", "cemrl"]) == [
+        "terl", "erl", "pderl", "erl-re2", "cemrl", "td3", "ppo"]
+    md = paper_layout_md(rep.table)
+    assert md.splitlines()[0] == "| environment | TERL | ERL (TD3) | PDERL (TD3) | ERL-Re2 | TD3 | PPO |"
+    row = md.splitlines()[2]
+    assert "(paper -148 ± 18)" in row and "(paper -581 ± 178)" in row and "(paper -564 ± 103)" in row
+    assert "(paper -201 ± 40)" in row and "(paper -153 ± 24)" in row and "(paper -937 ± 156)" in row
+    assert row.count("– (paper") == 4  # TERL, ERL, TD3, PPO: no runs here
+    # ERL-Re2 reports the better of its champion and its RL agent at its last test
+    ev = re2_run[2]
+    last_t = [e for e in ev if e["kind"] == "test"][-1]["t"]
+    best = max(e["return_mean"] for e in ev if e["kind"] == "test" and e["t"] == last_t)
+    assert json.loads((runs / "erl-re2" / "summary.json").read_text())["final_return"] == pytest.approx(best)
+    assert rep.table.set_index("variant").loc["erl-re2", "mean"] == pytest.approx(best)
+    files = write_report(rep, tmp_path / "report")
+    assert files["paper_md"].read_text() == md
+    assert "In the paper's layout" in files["report"].read_text()
