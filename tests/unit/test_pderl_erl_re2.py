@@ -238,3 +238,37 @@ def test_report_table2_in_the_papers_layout(pderl_run, re2_run, tmp_path):
     files = write_report(rep, tmp_path / "report")
     assert files["paper_md"].read_text() == md
     assert "In the paper's layout" in files["report"].read_text()
+
+
+# --------------------------------------------------------------------------- learning checks
+
+
+def _learn(algo, total_steps, **over):
+    cfg = run_config({"env": "Pendulum-v1", "algo": algo, "total_steps": total_steps, "seed": 0,
+                      "checkpoint_every": 0, "td3": {"learning_starts": 1000},
+                      "terl": {"test_every": 1000, "test_episodes": 5}}, **over)
+    _, ev = run_generations_local(cfg)
+    replay(ev, cfg)
+    tests = [e for e in ev if e["kind"] == "test"]
+    final = max(e["return_mean"] for e in tests if e["t"] == tests[-1]["t"])
+    print(f"\n{algo} Pendulum-v1, {total_steps} steps: tests "
+          f"{[(e['t'], e['actor'], round(e['return_mean'], 1)) for e in tests]}")
+    return final
+
+
+@pytest.mark.slow
+def test_pderl_learns_pendulum():
+    # The authors' Pendulum settings inject the RL actor every 10 generations (22,000 steps
+    # at k = 10): too late for a short check, so k = 4 and the injection every generation
+    # (their Hopper/Ant/Walker2d value). Seed 0 here: -154 at 10,000 steps (about 1 minute).
+    final = _learn("pderl", 10_000, **{"pderl.pop_size": 4, "pderl.synch_period": 1})
+    assert final > -800, f"final test return {final:.1f} is not clearly above a random policy (~-1200)"
+
+
+@pytest.mark.slow
+def test_erl_re2_learns_pendulum():
+    # The authors' settings (run.sh), but training from 1,000 transitions instead of 5,000
+    # so that the RL agent trains within a short check. Seed 0 here: the RL agent -82 at
+    # 4,600 steps; the run ends at 7,000 with champion -130, RL agent -75 (about 3 minutes).
+    final = _learn("erl-re2", 6_000, **{"erl_re2.train_min_buffer": 1000})
+    assert final > -800, f"final test return {final:.1f} is not clearly above a random policy (~-1200)"
