@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-from terl_ray.core.config import ConfigError, RunConfig, from_dict, merge, run_config, to_dict, validate
+from terl_ray.core.config import (GENERATION_ALGOS, ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
+                                  validate)
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -45,7 +46,8 @@ class TrainResult:
         summary: ``summary.json`` as a dict.
         tests: ``tests.csv`` as a DataFrame: ``t, stage, individual, return_mean,
             return_std, wall_time``, one row per test.
-        policy: the final policy (``policy.pt``), a callable ``obs -> action``.
+        policy: the final policy (``policy.pt``), a callable ``obs -> action``; None for the
+            population methods (erl, cemrl, pderl, erl-re2), which write no policy file.
         policy_best: the best-tested policy (``policy_best.pt``), or None if the run had
             no test.
     """
@@ -54,7 +56,7 @@ class TrainResult:
     config: RunConfig
     summary: dict
     tests: "pd.DataFrame"
-    policy: "Policy"
+    policy: "Policy | None"
     policy_best: "Policy | None"
 
 
@@ -215,11 +217,13 @@ def result_of(run_dir: str | Path) -> TrainResult:
         raise FileNotFoundError(f"{str(run_dir)!r} holds no summary.json: the run has not finished")
     cfg = from_dict(RunConfig, yaml.safe_load((run_dir / "config.yaml").read_text()))
     best = policy_path(run_dir, "best")
+    final = policy_path(run_dir, "final")
+    no_files = cfg.algo in GENERATION_ALGOS and not final.is_file()  # the generation loop writes none
     return TrainResult(
         run_dir=run_dir,
         config=cfg,
         summary=json.loads((run_dir / "summary.json").read_text()),
         tests=pd.read_csv(run_dir / "tests.csv"),
-        policy=load_policy(run_dir, "final"),
+        policy=None if no_files else load_policy(run_dir, "final"),
         policy_best=load_policy(run_dir, "best") if best.is_file() else None,
     )

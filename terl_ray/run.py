@@ -278,8 +278,11 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     if local:
         from terl_ray.core.coordinator import LocalPopulation
         from terl_ray.core.coordinator_service import CoordinatorService
+        from terl_ray.core.generations import population_config
 
-        service = CoordinatorService(cfg, LocalPopulation(cfg), run_dir, prep.resume_from, coordinator_sinks)
+        # population_config: a population method's own number of individuals (TERL's cfg as is)
+        service = CoordinatorService(cfg, LocalPopulation(population_config(cfg)), run_dir, prep.resume_from,
+                                     coordinator_sinks)
 
         def call(method: str) -> Any:
             return getattr(service, method)()

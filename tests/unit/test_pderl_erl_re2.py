@@ -272,3 +272,18 @@ def test_erl_re2_learns_pendulum():
     # 4,600 steps; the run ends at 7,000 with champion -130, RL agent -75 (about 3 minutes).
     final = _learn("erl-re2", 6_000, **{"erl_re2.train_min_buffer": 1000})
     assert final > -800, f"final test return {final:.1f} is not clearly above a random policy (~-1200)"
+
+
+@pytest.mark.parametrize("algo,section", [
+    ("pderl", {"pderl": {"pop_size": 2, "genetic_memory": 400, "distil_epochs": 1}}),
+    ("erl-re2", {"erl_re2": {"pop_size": 2, "encoder_sizes": [16, 12], "critic_sizes": [16, 16],
+                             "pevfa_sizes": [16, 16], "pr": 4, "batch_size": 16, "train_min_buffer": 400}}),
+])
+def test_train_in_process_takes_the_methods_section(algo, section, tmp_path):
+    import terl_ray
+
+    r = terl_ray.train(env="Pendulum-v1", algo=algo, total_steps=1000, local=True, verbose=False,
+                       out=str(tmp_path / "run"), td3={"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32},
+                       terl={"test_every": 500, "test_episodes": 1}, **section)
+    assert r.config.algo == algo and r.summary["pop_size"] == 2 and r.summary["steps_taken"] >= 1000
+    assert r.policy is None and len(r.tests) >= 2  # the generation loop writes no policy file
