@@ -37,6 +37,11 @@ def _tensors(x: np.ndarray, layout: Layout, grad: bool) -> list[torch.Tensor]:
     return out
 
 
+def _obs(x: np.ndarray) -> torch.Tensor:
+    """A float32 tensor of its own (arrays from Ray's object store are read-only)."""
+    return torch.tensor(np.asarray(x, np.float32))
+
+
 def _flat(params: Sequence[torch.Tensor]) -> np.ndarray:
     return torch.cat([p.detach().reshape(-1) for p in params]).numpy().astype(np.float32)
 
@@ -56,7 +61,7 @@ def normalised_policy(params: Sequence[torch.Tensor], obs: torch.Tensor) -> torc
 def policy_actions(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.ndarray:
     """Normalised actions of the flat actor ``x`` on ``obs`` (no gradients)."""
     with torch.no_grad():
-        return normalised_policy(_tensors(x, layout, False), torch.as_tensor(np.asarray(obs, np.float32))).numpy()
+        return normalised_policy(_tensors(x, layout, False), _obs(obs)).numpy()
 
 
 # --------------------------------------------------------------------------- distillation crossover
@@ -95,8 +100,7 @@ def distill(child: np.ndarray, layout: Layout, obs: np.ndarray, targets: np.ndar
 
     Returns (child, {"steps", "mse_first", "mse_last"}: the mean squared error of the first and last step).
     """
-    obs_t = torch.as_tensor(np.asarray(obs, np.float32))
-    tgt_t = torch.as_tensor(np.asarray(targets, np.float32))
+    obs_t, tgt_t = _obs(obs), _obs(targets)
     params = _tensors(child, layout, True)
     opt = torch.optim.Adam(params, lr=lr)
     n = len(obs_t)
@@ -128,7 +132,7 @@ def output_sensitivity(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.nda
     al.'s safe mutations). Flat over the weight matrices in layout order."""
     params = _tensors(x, layout, True)
     weights = [p for p in params if p.dim() == 2]
-    out = normalised_policy(params, torch.as_tensor(np.asarray(obs, np.float32)))
+    out = normalised_policy(params, _obs(obs))
     rows = []
     for k in range(out.shape[1]):
         g = torch.autograd.grad(out[:, k].sum(), weights, retain_graph=True)

@@ -337,7 +337,7 @@ class ERLRe2Learner:
     # ----------------------------------------------------------------- learning
 
     def _tensor(self, v) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(v, np.float32), device=self.device)
+        return torch.tensor(np.asarray(v, np.float32), device=self.device)  # its own copy (Ray arrays are read-only)
 
     def draw(self, k: int, batch: int) -> tuple[torch.Tensor, int, list[int]]:
         """One update's randomness: the target smoothing noise (standard normal, (batch,
