@@ -1,5 +1,5 @@
-"""The generation loop: drives a population method (ERL, CEM-RL) like the coordinator
-drives TERL. No Ray here.
+"""The generation loop: drives a population method (ERL, CEM-RL, PDERL, ERL-Re2) like the
+coordinator drives TERL. No Ray here.
 
 A method (:mod:`terl_ray.algorithms`) decides what happens in a generation; this loop
 carries it out through the coordinator's population interface
