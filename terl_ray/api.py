@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-from terl_ray.core.config import ConfigError, RunConfig, from_dict, merge, run_config, to_dict, validate
+from terl_ray.core.config import (GENERATION_ALGOS, ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
+                                  validate)
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -30,7 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from terl_ray.core.policy import Policy
 
 #: The config sections that ``train`` takes as one dict each.
-SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl")
+SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl", "pderl", "erl_re2")
 
 ProgressFn = Callable[[int, dict], None]
 
@@ -45,7 +46,8 @@ class TrainResult:
         summary: ``summary.json`` as a dict.
         tests: ``tests.csv`` as a DataFrame: ``t, stage, individual, return_mean,
             return_std, wall_time``, one row per test.
-        policy: the final policy (``policy.pt``), a callable ``obs -> action``.
+        policy: the final policy (``policy.pt``), a callable ``obs -> action``; None for the
+            population methods (erl, cemrl, pderl, erl-re2), which write no policy file.
         policy_best: the best-tested policy (``policy_best.pt``), or None if the run had
             no test.
     """
@@ -54,7 +56,7 @@ class TrainResult:
     config: RunConfig
     summary: dict
     tests: "pd.DataFrame"
-    policy: "Policy"
+    policy: "Policy | None"
     policy_best: "Policy | None"
 
 
@@ -104,6 +106,8 @@ def train(
     rllib: Mapping[str, Any] | None = None,
     erl: Mapping[str, Any] | None = None,
     cemrl: Mapping[str, Any] | None = None,
+    pderl: Mapping[str, Any] | None = None,
+    erl_re2: Mapping[str, Any] | None = None,
     config: RunConfig | Mapping[str, Any] | None = None,
     preset: str | None = None,
     out: str | Path | None = None,
@@ -123,7 +127,8 @@ def train(
         env: gymnasium id with a Box action space (default: the config's, Pendulum-v1).
         total_steps, seed, algo, schedule, checkpoint_every, keep_checkpoints: the
             top-level fields of :class:`~terl_ray.core.config.RunConfig`.
-        terl, td3, pso, resources, rllib, erl, cemrl: one dict per config section, e.g.
+        terl, td3, pso, resources, rllib, erl, cemrl, pderl, erl_re2: one dict per config
+            section (``erl_re2`` for ``algo='erl-re2'``), e.g.
             ``td3={"learning_starts": 500, "hidden_sizes": [64, 64]}``.
         config: instead of the keywords above, a whole ``RunConfig`` (or a dict in the
             YAML layout); giving both is an error.
@@ -160,7 +165,7 @@ def train(
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
         "checkpoint_every": checkpoint_every, "keep_checkpoints": keep_checkpoints,
         "terl": terl, "td3": td3, "pso": pso, "resources": resources, "rllib": rllib,
-        "erl": erl, "cemrl": cemrl,
+        "erl": erl, "cemrl": cemrl, "pderl": pderl, "erl_re2": erl_re2,
     })
     cfg = apply_algo(cfg, schedule_given)
     check_env(cfg.env)
@@ -212,11 +217,13 @@ def result_of(run_dir: str | Path) -> TrainResult:
         raise FileNotFoundError(f"{str(run_dir)!r} holds no summary.json: the run has not finished")
     cfg = from_dict(RunConfig, yaml.safe_load((run_dir / "config.yaml").read_text()))
     best = policy_path(run_dir, "best")
+    final = policy_path(run_dir, "final")
+    no_files = cfg.algo in GENERATION_ALGOS and not final.is_file()  # the generation loop writes none
     return TrainResult(
         run_dir=run_dir,
         config=cfg,
         summary=json.loads((run_dir / "summary.json").read_text()),
         tests=pd.read_csv(run_dir / "tests.csv"),
-        policy=load_policy(run_dir, "final"),
+        policy=None if no_files else load_policy(run_dir, "final"),
         policy_best=load_policy(run_dir, "best") if best.is_file() else None,
     )

@@ -25,7 +25,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from terl_ray.core.config import RunConfig, to_dict
+from terl_ray.core.config import GENERATION_ALGOS, RunConfig, section_of, to_dict
 
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
 
@@ -359,14 +359,18 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
     split, kept for the scripts and tests that read it.
     """
     rows = test_rows(events)
-    final = _clean(rows[-1]["return_mean"]) if rows else None
+    # A method that deploys two actors (ERL-Re2: champion and RL agent) writes two records at
+    # a test point; it reports the better one, as its authors' code does.
+    last = [r["return_mean"] for r in rows if rows and r["t"] == rows[-1]["t"] and math.isfinite(r["return_mean"])]
+    final = _clean(max(last)) if last else (_clean(rows[-1]["return_mean"]) if rows else None)
     best = max((r["return_mean"] for r in rows if math.isfinite(r["return_mean"])), default=None)
     t = max((e.get("t", 0) for e in events), default=0)
     return {
         "env": cfg.env,
         "algo": cfg.algo,
         "seed": cfg.seed,
-        "pop_size": getattr(cfg, cfg.algo).pop_size if cfg.algo in ("erl", "cemrl") else cfg.terl.pop_size,
+        "pop_size": (getattr(cfg, section_of(cfg.algo)).pop_size if cfg.algo in GENERATION_ALGOS
+                     else cfg.terl.pop_size),
         "ratio": cfg.terl.ratio,
         "schedule": cfg.schedule,
         "budget_steps": int(cfg.total_steps),
