@@ -36,7 +36,10 @@ for r in "${runs[@]}"; do
       python -m terl_ray.run --algo td3 --preset paper --env "$env" --total-steps $budget --seed "$seed" \
         --set resources.cpus_per_individual=1 --out "$out" --no-progress
     else
-      python -m terl_ray.run --preset paper --env "$env" --total-steps $budget --seed "$seed" --out "$out" --no-progress
+      # One thread for b in stage 2: two spinning OpenMP threads collapse beside any other
+      # process on a 2-core machine (docs/configuration.md, benchmarks/threads_under_load.py).
+      python -m terl_ray.run --preset paper --env "$env" --total-steps $budget --seed "$seed" \
+        --set resources.stage2_threads=1 --out "$out" --no-progress
     fi
   fi
   scripts/collect_result.sh "$out" "$dest"
