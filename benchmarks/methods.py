@@ -43,7 +43,7 @@ def one_run(algo: str, env: str, steps: int, seed: int, learning_starts: int, ou
            "--out", str(run_dir), "--no-progress"]
     for s in extra:
         only, sep, field = s.partition(":")
-        if not sep:
+        if not sep or "=" in only:  # no ALGO: prefix (a ':' inside a value is not one)
             cmd += ["--set", s]
         elif only == algo:  # ALGO:FIELD=VALUE applies to that method's runs only
             cmd += ["--set", field]
