@@ -46,8 +46,9 @@ class TrainResult:
         summary: ``summary.json`` as a dict.
         tests: ``tests.csv`` as a DataFrame: ``t, stage, individual, return_mean,
             return_std, wall_time``, one row per test.
-        policy: the final policy (``policy.pt``), a callable ``obs -> action``; None for the
-            population methods (erl, cemrl, pderl, erl-re2), which write no policy file.
+        policy: the final policy (``policy.pt``: the deployed actor at the end), a
+            callable ``obs -> action``; None only for a population run (erl, cemrl, pderl,
+            erl-re2) made before those wrote policy files.
         policy_best: the best-tested policy (``policy_best.pt``), or None if the run had
             no test.
     """
@@ -218,7 +219,8 @@ def result_of(run_dir: str | Path) -> TrainResult:
     cfg = from_dict(RunConfig, yaml.safe_load((run_dir / "config.yaml").read_text()))
     best = policy_path(run_dir, "best")
     final = policy_path(run_dir, "final")
-    no_files = cfg.algo in GENERATION_ALGOS and not final.is_file()  # the generation loop writes none
+    # Population runs made before the generation loop wrote policy files have none.
+    no_files = cfg.algo in GENERATION_ALGOS and not final.is_file()
     return TrainResult(
         run_dir=run_dir,
         config=cfg,

@@ -390,6 +390,17 @@ class Coordinator:
         self.last_test_t = self.ctrl.t
         self.emit(rec, ev)
 
+    def final_policy(self) -> tuple[np.ndarray, dict] | None:
+        """What ``policy.pt`` holds now: b's actor, with ``which``, ``t``, ``individual``
+        and, when nothing trained since b's last test (the final test at the end of a
+        run), that test's ``return_mean``."""
+        b = self.ctrl.b
+        meta: dict = {"which": "final", "t": int(self.ctrl.t), "individual": int(b)}
+        lt = self.last_test
+        if lt is not None and lt["t"] == self.ctrl.t and lt["individual"] == b:
+            meta["return_mean"] = float(lt["return_mean"])
+        return self._call(b, "get_actor"), meta
+
     def _emit_pending(self, ev: list[Event]) -> None:
         for rec in self._pending:
             self.emit(rec, ev)

@@ -11,10 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-
 from terl_ray.core.config import RunConfig
-from terl_ray.core.coordinator import Coordinator, Event, Population
+from terl_ray.core.coordinator import Event, Population
 from terl_ray.core.envs import check_env
 from terl_ray.core.generations import make_driver
 
@@ -28,8 +26,9 @@ class CoordinatorService:
     it before every checkpoint: the log and the checkpoints come from one process, in
     order, so whatever stops the driver (a signal in the middle of an iteration, SIGKILL,
     a lost head), the last checkpoint counts only events that are in the log. The same
-    process writes the policy files (:mod:`terl_ray.core.policy`): ``policy.pt`` (b's actor)
-    after every checkpoint, ``policy_best.pt`` after an iteration with a new best test.
+    process writes the policy files (:mod:`terl_ray.core.policy`): ``policy.pt`` (the
+    deployed actor: TERL's b, ERL's champion, CEM-RL's mean, ...) after every checkpoint,
+    ``policy_best.pt`` after an iteration with a new best test.
 
     The Ray service is :class:`terl_ray.service.actors.CoordinatorActor` (this class on a
     :class:`~terl_ray.service.actors.RayPopulation`); ``terl_ray.train(local=True)`` uses it
@@ -53,9 +52,6 @@ class CoordinatorService:
         self.pop = population
         self.log = EventLog(Path(run_dir) / "events.jsonl")
         self.coord = make_driver(cfg, population, sinks=[self.log, *sinks])
-        # Policy files come from TERL's coordinator (terl, td3); the generation loop of
-        # ERL / CEM-RL writes none yet.
-        self.policies = isinstance(self.coord, Coordinator)
         self._best_written = 0
         if resume_from is not None:
             self.coord.load_checkpoint(resume_from)
@@ -111,37 +107,22 @@ class CoordinatorService:
 
     # ------------------------------------------------------------------ policy files
 
-    def _policy(self, flat: np.ndarray, **meta: Any) -> dict:
-        from terl_ray.core.policy import policy_record
-
-        s = self.spec
-        return policy_record(flat, s.env_id, s.obs_dim, s.act_dim, self.cfg.td3.hidden_sizes, s.act_low,
-                             s.act_high, algo=self.cfg.algo, seed=int(self.cfg.seed), **meta)
-
     def _write_final(self) -> None:
-        """``policy.pt``: b's actor now, and the test it last had (if any)."""
-        from terl_ray.core.policy import POLICY_FILES, write_policy
+        """``policy.pt``: the driver's deployed actor now (``final_policy``), and the test
+        it last had (if nothing changed since)."""
+        from terl_ray.core.policy import POLICY_FILES, run_policy_record, write_policy
 
-        if not self.policies:
+        got = self.coord.final_policy()
+        if got is None:  # nothing to deploy yet (no generation has run)
             return
-        c = self.coord
-        b = c.ctrl.b
-        flat = c._call(b, "get_actor")
-        meta: dict[str, Any] = {"which": "final", "t": int(c.ctrl.t), "individual": int(b)}
-        lt = c.last_test
-        if lt is not None and lt["t"] == c.ctrl.t and lt["individual"] == b:
-            # Nothing trained since that test (the final test at the end of a run): its
-            # return is this actor's.
-            meta["return_mean"] = float(lt["return_mean"])
-        write_policy(Path(self.run_dir) / POLICY_FILES["final"], self._policy(flat, **meta))
+        flat, meta = got
+        write_policy(Path(self.run_dir) / POLICY_FILES["final"], run_policy_record(self.cfg, self.spec, flat, **meta))
 
     def _write_best(self, force: bool = False) -> None:
         """``policy_best.pt`` after a new best test (or, with ``force``, whatever the
-        coordinator holds: none removes a stale file)."""
-        from terl_ray.core.policy import POLICY_FILES, write_policy
+        driver holds: none removes a stale file)."""
+        from terl_ray.core.policy import POLICY_FILES, run_policy_record, write_policy
 
-        if not self.policies:
-            return
         c = self.coord
         if not force and c.best_version == self._best_written:
             return
@@ -151,8 +132,10 @@ class CoordinatorService:
             path.unlink(missing_ok=True)
             return
         bt = c.best_test
-        write_policy(path, self._policy(c.best_actor, which="best", t=int(bt["t"]),
-                                        individual=int(bt["individual"]), return_mean=float(bt["return_mean"])))
+        meta = {"deployed": bt["actor"]} if "actor" in bt else {}  # which actor of a population method
+        write_policy(path, run_policy_record(self.cfg, self.spec, c.best_actor, which="best", t=int(bt["t"]),
+                                             individual=int(bt["individual"]),
+                                             return_mean=float(bt["return_mean"]), **meta))
 
 
 # The checkpoint folder of any driver of a population (this coordinator, the generation

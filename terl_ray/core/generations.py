@@ -200,6 +200,12 @@ class GenerationLoop:
         self._pending: list[Event] = []
         self._restores: list[Event] = []
         self._batches = 0  # rollout batches in this generation (part of the episode keys)
+        # The policy files (CoordinatorService): the best test so far and the actor it
+        # tested; the last round of tests (one record per deployed actor).
+        self.best_test: dict | None = None
+        self.best_actor: np.ndarray | None = None
+        self.best_version = 0
+        self.last_round: list[dict] = []
         # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
         self.stopped: str | None = None
 
@@ -292,6 +298,7 @@ class GenerationLoop:
         """Noise-free episodes of each deployed actor on the test env (steps not counted):
         one ``test`` record per actor the method deploys (ERL and CEM-RL deploy one; a
         method that reports the better of two, like ERL-Re2, deploys both)."""
+        self.last_round = []
         for what, index, actor in self.method.deployed():
             returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor,
                                                        self.cfg.terl.test_episodes)]
@@ -303,8 +310,30 @@ class GenerationLoop:
             if final:
                 rec["final"] = True
             self.num_tests += 1
+            summary = {"t": self.t, "return_mean": rec["return_mean"], "individual": int(index), "actor": what}
+            if self.best_test is None or rec["return_mean"] > self.best_test["return_mean"]:
+                self.best_test, self.best_actor = summary, np.asarray(actor, np.float32).copy()
+                self.best_version += 1
+            self.last_round.append(summary)
             self.emit(rec, ev)
         self.last_test_t = self.t
+
+    def final_policy(self) -> tuple[np.ndarray, dict] | None:
+        """What ``policy.pt`` holds now: the deployed actor (the method's first, e.g. ERL's
+        champion, CEM-RL's mean), or, right after a test round, the actor that tested best
+        in it (ERL-Re2 deploys its champion and its RL agent), with that test's
+        ``return_mean``. None before the first generation: nothing is deployed yet."""
+        if self.method.generation == 0:
+            return None
+        deployed = self.method.deployed()
+        meta: dict = {"which": "final", "t": int(self.t)}
+        j = 0
+        if self.last_round and self.last_round[0]["t"] == self.t:  # nothing changed since that round
+            j = int(np.argmax([r["return_mean"] for r in self.last_round]))
+            meta["return_mean"] = float(self.last_round[j]["return_mean"])
+        what, index, actor = deployed[j]
+        meta.update(individual=int(index), deployed=what)
+        return np.asarray(actor, np.float32), meta
 
     def finish(self) -> list[Event]:
         """A final test at the last step, unless one was just taken there."""
@@ -334,7 +363,8 @@ class GenerationLoop:
         mst, _ = self.method.state()
         return {"algo": self.cfg.algo, "t": self.t, "started": self.started, "num_events": self.num_events,
                 "num_tests": self.num_tests, "last_test_t": self.last_test_t, "next_test_t": self.next_test_t,
-                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), "method": mst}
+                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), "method": mst,
+                "best_test": self.best_test, "best_version": self.best_version, "last_round": self.last_round}
 
     def save_checkpoint(self, run_dir: str | Path) -> Path:
         """The whole run state to ``run_dir/checkpoints/step_<t>/`` (coordinator's format)."""
@@ -343,6 +373,8 @@ class GenerationLoop:
         self._gather([self.pop.submit("buffer", "save", str(tmp / "buffer.npz"))])
         _, arrays = self.method.state()
         np.savez(tmp / "method.npz", **arrays)
+        if self.best_actor is not None:
+            np.save(tmp / "best_actor.npy", self.best_actor)
         while self.next_checkpoint_t is not None and self.next_checkpoint_t <= self.t:
             self.next_checkpoint_t += self.cfg.checkpoint_every
         return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
@@ -362,6 +394,14 @@ class GenerationLoop:
         with np.load(ckpt / "method.npz") as z:
             arrays = {k: z[k] for k in z.files}
         self.method.load_state(st["method"], arrays)
+        # Checkpoints written before the policy files existed have no best test: the best
+        # then restarts from the first test after the resume.
+        self.best_test, self.last_round = st.get("best_test"), list(st.get("last_round", []))
+        best = ckpt / "best_actor.npy"
+        self.best_actor = np.load(best) if (self.best_test is not None and best.exists()) else None
+        if self.best_actor is None:
+            self.best_test = None
+        self.best_version = int(st.get("best_version", 0))
         load_population(ckpt, self.pop, self._gather, self.t)
         # The resources it resumed with (``--set resources.*`` may change them on resume).
         self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name,

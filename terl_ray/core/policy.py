@@ -2,10 +2,16 @@
 
 Every run folder gets (written by the coordinator, beside ``events.jsonl``):
 
-    policy.pt        the tested individual b's actor as of the last checkpoint: at the
-                     end of a run the final actor (the one of the final test); at a stop,
-                     the actor at the stop's checkpoint
-    policy_best.pt   b's actor at the test with the highest return_mean so far
+    policy.pt        the deployed actor as of the last checkpoint: at the end of a run
+                     the final actor (the one of the final test); at a stop, the actor at
+                     the stop's checkpoint
+    policy_best.pt   the deployed actor at the test with the highest return_mean so far
+
+The deployed actor is what a method's tests run: TERL's (and TD3's) tested individual b,
+ERL's and PDERL's champion, CEM-RL's mean actor, and ERL-Re2's better of its champion and
+its RL agent in the last test (its champion between tests). Every method's actor is the
+TD3 MLP (``arch`` "mlp") except ERL-Re2's, the shared encoder plus a linear head
+(``arch`` "encoder_head", :mod:`terl_ray.core.erl_re2_learner`).
 
 A file is ``torch.save`` of plain data (ints, floats, strings, lists, a dict of float32
 tensors), so ``torch.load(..., weights_only=True)`` reads it: no pickled code runs.
@@ -23,8 +29,12 @@ import numpy as np
 #: Which policy -> its file name in a run folder.
 POLICY_FILES = {"final": "policy.pt", "best": "policy_best.pt"}
 
-#: Written into every policy file; :func:`load_policy` refuses other formats.
+#: Written into every policy file; :func:`load_policy` refuses other formats. (Files of
+#: this format written before ``arch`` existed are "mlp" files.)
 FORMAT = "terl_ray.core.policy/1"
+
+#: The actor architectures a policy file may hold.
+ARCHS = ("mlp", "encoder_head")
 
 
 def actor_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int,
@@ -52,10 +62,71 @@ def actor_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int,
     return out
 
 
+def encoder_head_actor(obs_dim: int, act_dim: int, encoder_sizes: Sequence[int], layer_norm: bool,
+                       scale: np.ndarray, bias: np.ndarray):
+    """ERL-Re2's policy as a module: the shared state encoder, then a linear head, tanh,
+    scaled to the action box (what ``ERLRe2Learner.act`` computes)."""
+    import torch
+    from torch import nn
+
+    from terl_ray.core.erl_re2_learner import Encoder
+
+    class _Module(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.encoder = Encoder(int(obs_dim), [int(h) for h in encoder_sizes], bool(layer_norm))
+            self.head = nn.Linear(int(encoder_sizes[-1]), int(act_dim))
+            self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+            self.register_buffer("bias", torch.as_tensor(bias, dtype=torch.float32))
+
+        def forward(self, obs):
+            return torch.tanh(self.head(self.encoder(obs))) * self.scale + self.bias
+
+    # Construction draws initial weights: from a forked RNG (the caller's stays as it was).
+    with torch.random.fork_rng(devices=[]):
+        return _Module()
+
+
+def encoder_head_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int, encoder_sizes: Sequence[int],
+                                 layer_norm: bool) -> dict[str, Any]:
+    """The module's weights (``encoder.*``, ``head.*``) from the flat policy vector of
+    ``ERLRe2Learner.get_actor_flat`` (encoder parameters, then the head's)."""
+    import torch
+    from torch import nn
+
+    one = np.ones(int(act_dim), np.float32)
+    m = encoder_head_actor(obs_dim, act_dim, encoder_sizes, layer_norm, one, 0 * one)
+    flat = np.asarray(flat, np.float32)
+    n_enc = sum(p.numel() for p in m.encoder.parameters())
+    need = n_enc + sum(p.numel() for p in m.head.parameters())
+    if flat.shape != (need,):
+        raise ValueError(f"policy vector has shape {flat.shape}, expected ({need},) for an encoder "
+                         f"{[int(obs_dim), *map(int, encoder_sizes)]} and a head to {int(act_dim)}")
+    vec = torch.from_numpy(flat.copy())
+    with torch.no_grad():
+        nn.utils.vector_to_parameters(vec[:n_enc], m.encoder.parameters())
+        nn.utils.vector_to_parameters(vec[n_enc:], m.head.parameters())
+    return {k: v.clone() for k, v in m.state_dict().items() if k not in ("scale", "bias")}
+
+
 def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int],
-                  act_low: Sequence[float], act_high: Sequence[float], **meta: Any) -> dict[str, Any]:
+                  act_low: Sequence[float], act_high: Sequence[float], arch: str = "mlp",
+                  layer_norm: bool = False, **meta: Any) -> dict[str, Any]:
     """What a policy file holds: the actor's weights, sizes, action bounds, env id, and
-    ``meta`` (``which``, ``t``, ``individual``, ``return_mean``, ``algo``, ``seed``)."""
+    ``meta`` (``which``, ``t``, ``individual``, ``return_mean``, ``algo``, ``seed``, ...).
+
+    ``arch`` "mlp": the TD3 actor, ``hidden_sizes`` its hidden layers. "encoder_head":
+    ERL-Re2's policy, ``hidden_sizes`` the encoder's layers and ``layer_norm`` whether it
+    normalises them.
+    """
+    if arch not in ARCHS:
+        raise ValueError(f"arch = {arch!r} is unknown: use one of {ARCHS}")
+    if arch == "mlp":
+        actor = actor_state_from_flat(flat, obs_dim, act_dim, hidden_sizes)
+        extra: dict[str, Any] = {}
+    else:
+        actor = encoder_head_state_from_flat(flat, obs_dim, act_dim, hidden_sizes, layer_norm)
+        extra = {"arch": arch, "layer_norm": bool(layer_norm)}
     return {
         "format": FORMAT,
         "env": str(env_id),
@@ -64,9 +135,22 @@ def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hid
         "hidden_sizes": [int(h) for h in hidden_sizes],
         "action_low": [float(x) for x in act_low],
         "action_high": [float(x) for x in act_high],
-        "actor": actor_state_from_flat(flat, obs_dim, act_dim, hidden_sizes),
+        "actor": actor,
+        **extra,
         **meta,
     }
+
+
+def run_policy_record(cfg: Any, spec: Any, flat: np.ndarray, **meta: Any) -> dict[str, Any]:
+    """The policy record of a run's actor ``flat`` (``cfg``: its ``RunConfig``, ``spec``:
+    its ``EnvSpec``): the architecture follows ``cfg.algo``."""
+    if cfg.algo == "erl-re2":
+        shape: dict[str, Any] = {"hidden_sizes": cfg.erl_re2.encoder_sizes, "arch": "encoder_head",
+                                 "layer_norm": cfg.erl_re2.layer_norm}
+    else:
+        shape = {"hidden_sizes": cfg.td3.hidden_sizes}
+    return policy_record(flat, spec.env_id, spec.obs_dim, spec.act_dim, act_low=spec.act_low,
+                         act_high=spec.act_high, algo=cfg.algo, seed=int(cfg.seed), **shape, **meta)
 
 
 def write_policy(path: str | Path, record: dict[str, Any]) -> Path:
@@ -108,14 +192,22 @@ class Policy:
         self.env_id = record["env"]
         self.obs_dim, self.act_dim = int(record["obs_dim"]), int(record["act_dim"])
         self.hidden_sizes = tuple(int(h) for h in record["hidden_sizes"])
+        self.arch = record.get("arch", "mlp")
+        if self.arch not in ARCHS:
+            raise ValueError(f"{source} holds an actor of architecture {self.arch!r}, which this version "
+                             f"cannot play (it knows {ARCHS}): upgrade terl_ray")
         self.action_low = np.asarray(record["action_low"], np.float32)
         self.action_high = np.asarray(record["action_high"], np.float32)
         scale = (self.action_high - self.action_low) / 2.0
         bias = (self.action_high + self.action_low) / 2.0
-        # Construction draws random initial weights: from a forked RNG, so loading a
-        # policy leaves the caller's torch RNG as it was. The weights are replaced next.
-        with torch.random.fork_rng(devices=[]):
-            self._actor = Actor(self.obs_dim, self.act_dim, self.hidden_sizes, scale, bias)
+        if self.arch == "encoder_head":
+            self._actor = encoder_head_actor(self.obs_dim, self.act_dim, self.hidden_sizes,
+                                                 bool(record.get("layer_norm", False)), scale, bias)
+        else:
+            # Construction draws random initial weights: from a forked RNG, so loading a
+            # policy leaves the caller's torch RNG as it was. The weights are replaced next.
+            with torch.random.fork_rng(devices=[]):
+                self._actor = Actor(self.obs_dim, self.act_dim, self.hidden_sizes, scale, bias)
         state = dict(record["actor"])
         state["scale"] = torch.as_tensor(scale, dtype=torch.float32)
         state["bias"] = torch.as_tensor(bias, dtype=torch.float32)
@@ -123,7 +215,7 @@ class Policy:
         self._actor.eval()
         self.info = {k: v for k, v in record.items()
                      if k not in ("format", "env", "obs_dim", "act_dim", "hidden_sizes", "action_low",
-                                  "action_high", "actor")}
+                                  "action_high", "actor", "arch", "layer_norm")}
         self.source = source
 
     def __call__(self, obs: Any) -> np.ndarray:

@@ -286,4 +286,4 @@ def test_train_in_process_takes_the_methods_section(algo, section, tmp_path):
                        out=str(tmp_path / "run"), td3={"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32},
                        terl={"test_every": 500, "test_episodes": 1}, **section)
     assert r.config.algo == algo and r.summary["pop_size"] == 2 and r.summary["steps_taken"] >= 1000
-    assert r.policy is None and len(r.tests) >= 2  # the generation loop writes no policy file
+    assert r.policy is not None and r.policy.info["algo"] == algo and len(r.tests) >= 2
