@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from terl_ray.core.config import RunConfig, from_dict
@@ -30,23 +31,32 @@ def trial_bundles(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]
     return [driver] + [dict(ind) for _ in range(population_size(cfg))]
 
 
+@contextmanager
 def _tune_checkpoint(run_dir: Path, step_dir: Path):
-    """A Tune checkpoint holding our checkpoint folder and the files up to it.
+    """A Tune checkpoint holding our checkpoint folder and the files up to it, in a
+    staging folder that is removed on exit: ``tune.report`` inside the ``with`` persists
+    the files to the trial's storage before it returns.
 
-    Files are hard-linked where possible (no copy of the buffer); Tune persists them.
+    Files are hard-linked where possible (no copy of the buffer). Removing the staging
+    folder matters: a hard link left behind would keep every rotated-out buffer on the
+    disk, ~100 MB per checkpoint of a MuJoCo run.
     """
     from ray import tune
 
     tmp = Path(tempfile.mkdtemp(prefix="terl_tune_ckpt_"))
-    dst = tmp / "checkpoints" / step_dir.name
     try:
-        shutil.copytree(step_dir, dst, copy_function=os.link)
-    except OSError:
-        shutil.copytree(step_dir, dst)
-    for name in ("events.jsonl", "config.yaml", "tests.csv"):
-        if (run_dir / name).exists():
-            shutil.copy2(run_dir / name, tmp / name)
-    return tune.Checkpoint.from_directory(str(tmp))
+        dst = tmp / "checkpoints" / step_dir.name
+        try:
+            shutil.copytree(step_dir, dst, copy_function=os.link)
+        except OSError:
+            shutil.rmtree(dst, ignore_errors=True)
+            shutil.copytree(step_dir, dst)
+        for name in ("events.jsonl", "config.yaml", "tests.csv"):
+            if (run_dir / name).exists():
+                shutil.copy2(run_dir / name, tmp / name)
+        yield tune.Checkpoint.from_directory(str(tmp))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
@@ -85,12 +95,15 @@ def trial_reporter():
         tests = [e for e in new if e["kind"] == "test"]
         ckpts = [e for e in new if e["kind"] == "checkpoint"]
         for j, e in enumerate(tests):
-            last = j == len(tests) - 1
-            checkpoint = _tune_checkpoint(rd, rd / ckpts[-1]["path"]) if (last and ckpts) else None
-            tune.report(_metrics(e, seen), checkpoint=checkpoint)
+            if j == len(tests) - 1 and ckpts:
+                with _tune_checkpoint(rd, rd / ckpts[-1]["path"]) as checkpoint:
+                    tune.report(_metrics(e, seen), checkpoint=checkpoint)
+            else:
+                tune.report(_metrics(e, seen))
         if ckpts and not tests:
             last_test = next((e for e in reversed(seen) if e["kind"] == "test"), None)
             m = _metrics(last_test, seen) if last_test else {"t": int(ckpts[-1]["t"])}
-            tune.report(m, checkpoint=_tune_checkpoint(rd, rd / ckpts[-1]["path"]))
+            with _tune_checkpoint(rd, rd / ckpts[-1]["path"]) as checkpoint:
+                tune.report(m, checkpoint=checkpoint)
 
     return report

@@ -65,7 +65,11 @@ def _trial_dirs(exp_dir: Path) -> list[Path]:
 def test_smoke_grid_runs_and_reports(ray_session, tmp_path):
     from terl_ray.service.tune import prepare, run_experiment
 
+    import tempfile
+
     args, exp, storage = prepare([str(ROOT / "tune_configs" / "smoke.yaml"), "--storage", str(tmp_path)])
+    staging = lambda: set(Path(tempfile.gettempdir()).glob("terl_tune_ckpt_*"))  # noqa: E731
+    before = staging()
     t0 = time.perf_counter()
     results = run_experiment(args, exp, storage)
     print(f"smoke grid: {len(results)} trials in {time.perf_counter() - t0:.1f} s")
@@ -82,6 +86,10 @@ def test_smoke_grid_runs_and_reports(ray_session, tmp_path):
         assert list(d.glob("events.out.tfevents*")), "no TensorBoard log"
         tests = [e for e in read_events(d / "events.jsonl") if e["kind"] == "test"]
         assert len(tests) == len(r.metrics_dataframe)
+        assert list(d.glob("checkpoint_0*/checkpoints/step_*/buffer.npz")), f"{d.name}: no Tune checkpoint"
+    # Each Tune checkpoint is staged in a temp folder whose hard links would pin every
+    # rotated-out buffer on the disk: none may outlive its report.
+    assert staging() - before == set()
 
 
 def test_interrupted_grid_resumes_without_starting_over(tmp_path):
