@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
-from terl_ray.core.config import (GENERATION_ALGOS, ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
+from terl_ray.core.config import (ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
                                   validate)
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -47,8 +47,9 @@ class TrainResult:
         tests: ``tests.csv`` as a DataFrame: ``t, stage, individual, return_mean,
             return_std, wall_time``, one row per test.
         policy: the final policy (``policy.pt``: the deployed actor at the end), a
-            callable ``obs -> action``; None only for a population run (erl, cemrl, pderl,
-            erl-re2) made before those wrote policy files.
+            callable ``obs -> action``; None for a run without one (stopped on a
+            non-finite number before its first checkpoint; a population run made before
+            those wrote policy files).
         policy_best: the best-tested policy (``policy_best.pt``), or None if the run had
             no test.
     """
@@ -219,13 +220,11 @@ def result_of(run_dir: str | Path) -> TrainResult:
     cfg = from_dict(RunConfig, yaml.safe_load((run_dir / "config.yaml").read_text()))
     best = policy_path(run_dir, "best")
     final = policy_path(run_dir, "final")
-    # Population runs made before the generation loop wrote policy files have none.
-    no_files = cfg.algo in GENERATION_ALGOS and not final.is_file()
     return TrainResult(
         run_dir=run_dir,
         config=cfg,
         summary=json.loads((run_dir / "summary.json").read_text()),
         tests=pd.read_csv(run_dir / "tests.csv"),
-        policy=None if no_files else load_policy(run_dir, "final"),
+        policy=load_policy(run_dir, "final") if final.is_file() else None,
         policy_best=load_policy(run_dir, "best") if best.is_file() else None,
     )

@@ -14,7 +14,8 @@ headless:
 The environment is made as the run's test environments are
 (:func:`terl_ray.core.envs.make_env`: seeded once with ``--seed``, later resets continue its
 generator), and actions are the policy's own (no noise), as in the run's tests: with the
-seed of individual ``b``'s test environment, the episodes are the ones its tests played.
+seed of individual ``b``'s test environment (a population method's tests all run on
+individual 0's), the episodes are the ones its tests played.
 """
 
 from __future__ import annotations

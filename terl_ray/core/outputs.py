@@ -8,8 +8,8 @@ through these functions, so every run folder has the same layout:
     tests.csv            t, stage, individual, return_mean, return_std, wall_time
     learning_curve.png   test return against environment steps
     summary.json         final numbers; written when the run completes
-    policy.pt            b's actor as of the last checkpoint (the final one at the end)
-    policy_best.pt       b's actor at the test with the highest return_mean
+    policy.pt            the deployed actor (TERL's b) as of the last checkpoint (the final one at the end)
+    policy_best.pt       the deployed actor at the test with the highest return_mean
     tb/                  TensorBoard event files (the metric tags of Tune trials)
     checkpoints/step_*/  the whole run state, for --resume
 """

@@ -29,9 +29,13 @@ import numpy as np
 #: Which policy -> its file name in a run folder.
 POLICY_FILES = {"final": "policy.pt", "best": "policy_best.pt"}
 
-#: Written into every policy file; :func:`load_policy` refuses other formats. (Files of
-#: this format written before ``arch`` existed are "mlp" files.)
+#: Written into every policy file of the TD3 MLP actor; :func:`load_policy` refuses
+#: formats it does not know.
 FORMAT = "terl_ray.core.policy/1"
+#: ERL-Re2's encoder + head files: a format of their own, so that a terl_ray from before
+#: them refuses such a file in one line instead of failing to load it as an MLP.
+FORMAT_ENCODER_HEAD = "terl_ray.core.policy/2"
+FORMATS = (FORMAT, FORMAT_ENCODER_HEAD)
 
 #: The actor architectures a policy file may hold.
 ARCHS = ("mlp", "encoder_head")
@@ -70,6 +74,9 @@ def encoder_head_actor(obs_dim: int, act_dim: int, encoder_sizes: Sequence[int],
     from torch import nn
 
     from terl_ray.core.erl_re2_learner import Encoder
+
+    if len(encoder_sizes) == 0:
+        raise ValueError("an encoder_head policy needs at least one encoder layer (hidden_sizes is empty)")
 
     class _Module(nn.Module):
         def __init__(self):
@@ -128,7 +135,7 @@ def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hid
         actor = encoder_head_state_from_flat(flat, obs_dim, act_dim, hidden_sizes, layer_norm)
         extra = {"arch": arch, "layer_norm": bool(layer_norm)}
     return {
-        "format": FORMAT,
+        "format": FORMAT if arch == "mlp" else FORMAT_ENCODER_HEAD,
         "env": str(env_id),
         "obs_dim": int(obs_dim),
         "act_dim": int(act_dim),
@@ -176,9 +183,14 @@ class Policy:
     Attributes:
         env_id: the gymnasium id the policy was trained on.
         obs_dim, act_dim: observation and action sizes.
+        hidden_sizes: the MLP's hidden layers, or for ``arch`` "encoder_head" (ERL-Re2)
+            the encoder's layers.
+        arch: "mlp" (the TD3 actor) or "encoder_head" (ERL-Re2's encoder and head).
         action_low, action_high: the action bounds (float32 arrays).
         info: the rest of the file: ``which`` ('final' / 'best'), ``t`` (steps when it
-            was saved), ``individual``, ``return_mean`` (of its test), ``algo``, ``seed``.
+            was saved), ``individual``, ``return_mean`` (of its test), ``algo``, ``seed``,
+            and for a population method ``deployed`` (its tests' ``actor``: ``champion``,
+            ``mu``, ``rl``).
     """
 
     def __init__(self, record: dict[str, Any], source: str = "<record>"):
@@ -186,9 +198,10 @@ class Policy:
 
         from terl_ray.core.td3 import Actor
 
-        if record.get("format") != FORMAT:
-            raise ValueError(f"{source} is not a terl_ray policy file (format {record.get('format')!r}, "
-                             f"expected {FORMAT!r})")
+        if record.get("format") not in FORMATS:
+            raise ValueError(f"{source} is not a terl_ray policy file this version reads (format "
+                             f"{record.get('format')!r}, expected one of {FORMATS}): upgrade terl_ray if "
+                             "a newer one wrote it")
         self.env_id = record["env"]
         self.obs_dim, self.act_dim = int(record["obs_dim"]), int(record["act_dim"])
         self.hidden_sizes = tuple(int(h) for h in record["hidden_sizes"])
@@ -249,8 +262,9 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
     Args:
         run_dir: a run folder (``python -m terl_ray.run``, ``terl_ray.train``, a Tune
             trial folder), or a policy file itself.
-        which: 'final' (``policy.pt``: b's actor at the end, or at the last checkpoint
-            of a stopped run) or 'best' (``policy_best.pt``: b's actor at its best test).
+        which: 'final' (``policy.pt``: the deployed actor at the end, or at the last
+            checkpoint of a stopped run) or 'best' (``policy_best.pt``: the deployed actor
+            at the best test).
 
     Raises:
         FileNotFoundError: the folder has no such file (one line saying how to get one).

@@ -50,6 +50,12 @@ def test_policy_files_hold_the_deployed_actors(run):
     assert final is not None and best is not None, "a population run writes policy.pt and policy_best.pt"
     assert final.info["algo"] == best.info["algo"] == algo
     assert {e["actor"] for e in tests} == DEPLOYED[algo]
+    # ERL-Re2's encoder + head files have a format of their own (an older reader refuses them).
+    import torch
+
+    raw = torch.load(result.run_dir / "policy.pt", weights_only=True)
+    assert (raw["format"], final.arch) == (("terl_ray.core.policy/2", "encoder_head") if algo == "erl-re2"
+                                           else ("terl_ray.core.policy/1", "mlp"))
     # policy.pt: the best-testing actor of the final round of tests (ERL-Re2 tests two).
     t_end = tests[-1]["t"]
     last_round = [e for e in tests if e["t"] == t_end]
@@ -64,26 +70,50 @@ def test_policy_files_hold_the_deployed_actors(run):
     assert best.info["return_mean"] == pytest.approx(tests[i]["return_mean"])
 
 
-def test_playing_the_final_policy_gives_its_test_returns(run):
+@pytest.mark.parametrize("which", ["final", "best"])
+def test_playing_a_policy_file_gives_its_test_returns(run, which):
     """Every test runs on individual 0's test env, seeded once; each episode's reset
-    continues its generator and Pendulum's steps draw nothing from it. Playing the final
-    policy for as many episodes as all the tests before its own, then its own, on an env
-    with that seed puts its episodes on exactly the test's initial states: the returns
-    are equal, not close, only if the file holds the very actor that test ran (for
-    ERL-Re2: the encoder and head, through their own network code)."""
+    continues its generator and Pendulum's steps draw nothing from it. Playing the policy
+    for as many episodes as all the tests before its own, then its own, on an env with
+    that seed puts its episodes on exactly the test's initial states: the returns are
+    equal, not close, only if the file holds the very actor that test ran (for ERL-Re2:
+    the encoder and head, through their own network code)."""
     from terl_ray.core.envs import make_env
     from terl_ray.core.generations import TEST_INDIVIDUAL
     from terl_ray.core.individual import individual_seeds
     from terl_ray.play import run_episodes
 
     algo, result, tests = run
-    pol = result.policy
+    pol = result.policy if which == "final" else result.policy_best
     j = next(k for k, e in enumerate(tests) if e["t"] == pol.info["t"] and e["actor"] == pol.info["deployed"])
     earlier = sum(len(e["returns"]) for e in tests[:j])
     seed = individual_seeds(result.config.seed, TEST_INDIVIDUAL)["test_env"]
     k = len(tests[j]["returns"])
     returns = run_episodes(pol, make_env("Pendulum-v1", seed), earlier + k)
     assert returns[earlier:] == tests[j]["returns"]
+
+
+def test_final_policy_is_the_best_of_the_last_round_of_tests():
+    """GenerationLoop.final_policy with a method that deploys two actors (as ERL-Re2
+    does): right after a round, the one that tested best; between rounds, the first."""
+    from types import SimpleNamespace
+
+    from terl_ray.core.generations import GenerationLoop
+
+    a, b = np.zeros(3, np.float32), np.ones(3, np.float32)
+    method = SimpleNamespace(generation=4, deployed=lambda: [("champion", 2, a), ("rl", 5, b)])
+    loop = SimpleNamespace(method=method, t=900, last_round=[
+        {"t": 900, "return_mean": -300.0, "individual": 2, "actor": "champion"},
+        {"t": 900, "return_mean": -120.0, "individual": 5, "actor": "rl"}])
+    flat, meta = GenerationLoop.final_policy(loop)
+    np.testing.assert_array_equal(flat, b)
+    assert meta == {"which": "final", "t": 900, "return_mean": -120.0, "individual": 5, "deployed": "rl"}
+    loop.t = 1100  # a checkpoint after more generations: no test of what is deployed now
+    flat, meta = GenerationLoop.final_policy(loop)
+    np.testing.assert_array_equal(flat, a)
+    assert meta == {"which": "final", "t": 1100, "individual": 2, "deployed": "champion"}
+    method.generation = 0
+    assert GenerationLoop.final_policy(loop) is None  # nothing deployed before a generation
 
 
 def test_stop_then_resume_keeps_the_policy_files(run, tmp_path):
