@@ -11,6 +11,8 @@ report folder gets:
                                (one line per seed) against TD3 over as many steps
     fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only
     table_ablation.md/.csv     the final returns of the Figure 5 variants
+    diagnostics.csv            TERL/TD3 runs' event logs in numbers: stage switch, PSO, copies
+                               into b, changes of b, updates (analysis.diagnostics)
     runs.csv                   one row per run folder found
     results.parquet            the tidy frame of every test (results.load_runs)
     report.md                  all of it, with notes on what is missing
@@ -39,7 +41,10 @@ from typing import Any, Sequence
 import numpy as np
 import pandas as pd
 
-from terl_ray.analysis.results import ABLATIONS, NoRunsError, final_returns, list_runs, load_runs, to_parquet
+from terl_ray.analysis.diagnostics import COLUMNS as DIAG_COLUMNS
+from terl_ray.analysis.diagnostics import diagnostics_table
+from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
+from terl_ray.analysis.results import ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -106,6 +111,7 @@ FILES = {
     "fig5": "fig5_ablation.png",
     "ablation_md": "table_ablation.md",
     "ablation_csv": "table_ablation.csv",
+    "diagnostics_csv": "diagnostics.csv",
     "runs_csv": "runs.csv",
     "parquet": "results.parquet",
     "report": "report.md",
@@ -420,6 +426,7 @@ class Report:
     ablation: pd.DataFrame
     ablation_md: str
     figures: dict[str, Any] = field(default_factory=dict)  # fig3/fig4/fig5 -> Figure or None
+    diagnostics: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=DIAG_COLUMNS))
     notes: dict[str, list[str]] = field(default_factory=dict)  # section -> notes
 
     def show(self, key: str):
@@ -523,8 +530,11 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
                         notes["fig5"].append(f"{env}: no {label(v)} runs")
             elif have & set(ABLATIONS):
                 notes["fig5"].append(f"{env}: ablation runs but no default TERL runs to compare with")
+    # ----- what the event logs say (TERL / TD3 runs)
+    have_logs = [rd for rd in runs["run_dir"] if is_run_dir(rd)]  # a frame given as df may name none
+    diagnostics = diagnostics_table(*have_logs) if have_logs else pd.DataFrame(columns=DIAG_COLUMNS)
     return Report(df=df, runs=runs, table=table, table_md=table_md, ablation=ablation, ablation_md=ablation_md,
-                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5}, notes=notes)
+                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5}, notes=notes, diagnostics=diagnostics)
 
 
 def _notes_md(notes: list[str]) -> str:
@@ -625,6 +635,16 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                        f"([{files['ablation_csv']}]({files['ablation_csv']})):\n")
             out.append(rep.ablation_md)
         out.append(_notes_md(rep.notes[key]))
+    if not rep.diagnostics.empty:
+        out.append("## What the event logs say\n")
+        out.append("Per TERL / TD3 run, from its `events.jsonl`: the t at which the exploitation stage began; "
+                   "the PSO updates per stage; the explorer episodes whose fitness beat B[b] and were copied "
+                   "into b (Algorithm 1, line 21); how often the best individual b changed, which one it was at "
+                   "the end and from which t; its best-ever fitness B[b]; the gradient updates of that b (of "
+                   "them, in stage 1) and of all individuals; and the episodes of the other individuals in "
+                   "stage 2 (their count, best and mean fitness). TD3 is one individual: b never changes. "
+                   f"CSV: [{files['diagnostics_csv']}]({files['diagnostics_csv']}).\n")
+        out.append(diagnostics_markdown(rep.diagnostics))
     out.append("## Files\n")
     out.append(f"- [{files['runs_csv']}]({files['runs_csv']}): one row per run folder\n"
                f"- [{files['parquet']}]({files['parquet']}): every test of every run "
@@ -652,6 +672,8 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
         fig = rep.figures.get(key)
         if fig is not None:
             fig.savefig(path(key))
+    if not rep.diagnostics.empty:
+        rep.diagnostics.to_csv(path("diagnostics_csv"), index=False)
     rep.runs.to_csv(path("runs_csv"), index=False)
     to_parquet(rep.df, path("parquet"))
     path("report").write_text(render_markdown(rep, FILES), encoding="utf-8")

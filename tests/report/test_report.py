@@ -18,7 +18,7 @@ from . import independent as ind
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ALL_FILES = ["report.md", "table2.md", "table2.csv", "fig3_learning_curves.png", "fig4_exploration_stage.png",
-             "fig5_ablation.png", "table_ablation.md", "table_ablation.csv", "runs.csv", "results.parquet"]
+             "fig5_ablation.png", "table_ablation.md", "table_ablation.csv", "diagnostics.csv", "runs.csv", "results.parquet"]
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,22 @@ def test_every_file_is_written(full_report):
     for png in ("fig3_learning_curves.png", "fig4_exploration_stage.png", "fig5_ablation.png"):
         assert f"]({png})" in md  # embedded
     assert "Not drawn" not in md
+
+
+def test_diagnostics_has_one_row_per_terl_and_td3_run(full_report, runset):
+    import pandas as pd
+
+    diag = pd.read_csv(full_report / "diagnostics.csv")
+    runs = [*runset.terl, *runset.td3, runset.exploration_only, runset.exploitation_only]
+    assert sorted(diag["run_dir"]) == sorted(str(p.resolve()) for p in runs)
+    td3 = diag[diag["algorithm"] == "td3"]
+    assert (td3["b_changes"] == 0).all() and (td3["copies"] == 0).all() and (td3["pso_stage1"] == 0).all()
+    # Exploration only never switches; every other TERL run here does.
+    expl = diag[diag["run_dir"] == str(runset.exploration_only.resolve())].iloc[0]
+    assert pd.isna(expl["stage2_t"]) and expl["pso_stage2"] == 0
+    md = (full_report / "report.md").read_text()
+    section = md.split("## What the event logs say")[1].split("## Files")[0]
+    assert sum(l.startswith("| ") for l in section.splitlines()) == len(runs) + 1  # + the header
 
 
 def test_table2_equals_an_independent_computation(full_report, runset):
