@@ -5,6 +5,8 @@ report folder gets:
 
     table2.md, table2.csv      Table 2: mean ± std over seeds of the final test return,
                                environment × algorithm (best mean per row in bold)
+    table2_late.csv            the same with each run's mean test return over the last 10%
+                               of its budget (also in report.md)
     fig3_learning_curves.png   Figure 3: test return vs environment steps, mean over seeds
                                with a ±std band, one colour per algorithm
     fig4_exploration_stage.png Figure 4: TERL's best individual during the exploration stage
@@ -106,6 +108,7 @@ FILES = {
     "table_md": "table2.md",
     "paper_md": "table2_paper_layout.md",
     "table_csv": "table2.csv",
+    "late_csv": "table2_late.csv",
     "fig3": "fig3_learning_curves.png",
     "fig4": "fig4_exploration_stage.png",
     "fig5": "fig5_ablation.png",
@@ -162,9 +165,34 @@ def colours(variants: Sequence[str]) -> dict[str, str]:
 # --------------------------------------------------------------------------- tables
 
 
-def final_table(df: pd.DataFrame, variants: Sequence[str] | None = None) -> pd.DataFrame:
-    """Long table of final returns: env, variant, mean, std (ddof 0), n_runs, seeds, final_t."""
-    fin = final_returns(df)
+#: The late-training table averages each run's tests over this last fraction of its budget.
+LATE_FRACTION = 0.1
+
+
+def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
+    """One row per run like :func:`final_returns` (its last test's t), but ``return_mean`` is
+    the mean of the run's tests with t >= last t - ``fraction`` x its budget: a final return
+    less at the mercy of one test (Hopper's tests swing by thousands from one to the next)."""
+    if df.empty:
+        return df.copy()
+    rows = []
+    for _, g in df.sort_values(["run_dir", "t"], kind="stable").groupby("run_dir", sort=False):
+        last = g.iloc[-1].copy()
+        budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(last["t"])
+        window = g[g["t"] >= last["t"] - fraction * budget]
+        last["return_mean"] = float(window["return_mean"].mean())
+        rows.append(last)
+    out = pd.DataFrame(rows)
+    return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+
+
+def final_table(df: pd.DataFrame, variants: Sequence[str] | None = None,
+                late_fraction: float | None = None) -> pd.DataFrame:
+    """Long table of final returns: env, variant, mean, std (ddof 0), n_runs, seeds, final_t.
+
+    With ``late_fraction``, each run counts with :func:`late_returns` (the mean of its tests
+    over that last fraction of its budget) instead of its last test."""
+    fin = final_returns(df) if late_fraction is None else late_returns(df, late_fraction)
     if variants is not None:
         fin = fin[fin["variant"].isin(list(variants))]
     rows = []
@@ -423,6 +451,8 @@ class Report:
     runs: pd.DataFrame
     table: pd.DataFrame
     table_md: str
+    late: pd.DataFrame
+    late_md: str
     ablation: pd.DataFrame
     ablation_md: str
     figures: dict[str, Any] = field(default_factory=dict)  # fig3/fig4/fig5 -> Figure or None
@@ -432,7 +462,8 @@ class Report:
     def show(self, key: str):
         """An IPython display object for a notebook: ``rep.show("fig3")`` is the figure as a
         PNG (or its notes if it was not drawn); "table" and "ablation" are the Markdown
-        tables with their notes; "runs" the notes about the runs found."""
+        tables with their notes; "late" the late-training average table; "runs" the notes about
+        the runs found."""
         from IPython.display import Image, Markdown
 
         if key in ("fig3", "fig4", "fig5"):
@@ -442,11 +473,13 @@ class Report:
             return Markdown(_notes_md(self.notes.get(key, [])) or "_not drawn_")
         if key == "table":
             return Markdown(self.table_md + "\n" + _notes_md(self.notes["table"]))
+        if key == "late":
+            return Markdown(self.late_md)
         if key == "ablation":
             return Markdown(self.ablation_md + "\n" + _notes_md(self.notes["fig5"]))
         if key == "runs":
             return Markdown(_notes_md(self.notes["runs"]) or "_no notes_")
-        raise KeyError(f"{key!r}: use fig3, fig4, fig5, table, ablation or runs")
+        raise KeyError(f"{key!r}: use fig3, fig4, fig5, table, late, ablation or runs")
 
 
 def main_variants(variants: Sequence[str]) -> list[str]:
@@ -496,6 +529,8 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
         if len(ends) > 1:
             notes["table"].append(f"{env}: the algorithms' runs end at different budgets ({', '.join(f'{e:,}' for e in ends)} "
                                   "steps): their final returns are not directly comparable")
+    late = final_table(df, main, late_fraction=LATE_FRACTION)
+    late_md = markdown_table(late)
     # ----- Figure 3
     fig3, n3 = figure_learning_curves(df, main, "Learning curves (mean ± std over seeds)") if main else (None, [
         "no runs of the compared algorithms"])
@@ -533,7 +568,8 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
     # ----- what the event logs say (TERL / TD3 runs)
     have_logs = [rd for rd in runs["run_dir"] if is_run_dir(rd)]  # a frame given as df may name none
     diagnostics = diagnostics_table(*have_logs) if have_logs else pd.DataFrame(columns=DIAG_COLUMNS)
-    return Report(df=df, runs=runs, table=table, table_md=table_md, ablation=ablation, ablation_md=ablation_md,
+    return Report(df=df, runs=runs, table=table, table_md=table_md, late=late, late_md=late_md,
+                  ablation=ablation, ablation_md=ablation_md,
                   figures={"fig3": fig3, "fig4": fig4, "fig5": fig5}, notes=notes, diagnostics=diagnostics)
 
 
@@ -601,6 +637,13 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                f"CSV: [{files['table_csv']}]({files['table_csv']}).\n")
     out.append(rep.table_md)
     out.append(_notes_md(rep.notes["table"]))
+    if not rep.late.empty:
+        out.append("### Late-training average\n")
+        out.append(f"The same, but each run counts with the mean of its tests over the last "
+                   f"{LATE_FRACTION:.0%} of its budget (t from its last test's minus {LATE_FRACTION:g} x budget), "
+                   "so that one test's swing weighs less. "
+                   f"CSV: [{files['late_csv']}]({files['late_csv']}).\n")
+        out.append(rep.late_md)
     out.append("### In the paper's layout\n")
     out.append("The paper's columns in its order, each cell our result beside the paper's (ERL and PDERL "
                "ran on DDPG there, on TD3 here; ERL-Re2 reports the better of its champion and its RL "
@@ -663,6 +706,8 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
         return written[key]
 
     rep.table.to_csv(path("table_csv"), index=False)
+    if not rep.late.empty:
+        rep.late.to_csv(path("late_csv"), index=False)
     path("table_md").write_text(rep.table_md, encoding="utf-8")
     path("paper_md").write_text(paper_layout_md(rep.table), encoding="utf-8")
     if not rep.ablation.empty:

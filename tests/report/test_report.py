@@ -17,7 +17,7 @@ from terl_ray.analysis.results import load_runs
 from . import independent as ind
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-ALL_FILES = ["report.md", "table2.md", "table2.csv", "fig3_learning_curves.png", "fig4_exploration_stage.png",
+ALL_FILES = ["report.md", "table2.md", "table2.csv", "table2_late.csv", "fig3_learning_curves.png", "fig4_exploration_stage.png",
              "fig5_ablation.png", "table_ablation.md", "table_ablation.csv", "diagnostics.csv", "runs.csv", "results.parquet"]
 
 
@@ -91,6 +91,34 @@ def test_table2_equals_an_independent_computation(full_report, runset):
     for _, r in abl.iterrows():
         m, s, n = want[(r["env"], r["variant"])]
         assert r["mean"] == pytest.approx(m) and r["n_runs"] == n
+
+
+def test_late_table_equals_an_independent_computation(full_report, runset):
+    groups: dict[tuple[str, str], list[float]] = {}
+    for rd in ind.run_dirs(runset.root):
+        cfg = ind.config(rd)
+        rows = ind.tests(rd)
+        last_t = max(r["t"] for r in rows)
+        window = [r["return_mean"] for r in rows if r["t"] >= last_t - 0.1 * cfg["total_steps"]]
+        groups.setdefault((cfg["env"], ind.variant(cfg)), []).append(sum(window) / len(window))
+    csv = pd.read_csv(full_report / "table2_late.csv")
+    assert set(zip(csv["env"], csv["variant"])) == {k for k in groups if k[1] in ("terl", "td3")}
+    for _, r in csv.iterrows():
+        m, s = ind.mean_std(groups[(r["env"], r["variant"])])
+        assert r["mean"] == pytest.approx(m, rel=1e-9) and r["std"] == pytest.approx(s, rel=1e-9, abs=1e-9)
+    assert "### Late-training average" in (full_report / "report.md").read_text()
+
+
+def test_late_returns_average_the_window_by_hand():
+    # One run, budget 1,000: tests at 700, 800, 900, 1000 with returns 1, 2, 4, 8. The last
+    # 10% (t >= 900) averages 4 and 8; the last 30% (t >= 700) all four.
+    df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "td3", "algorithm": "td3", "seed": 0,
+                       "t": [1000, 700, 900, 800], "return_mean": [8.0, 1.0, 4.0, 2.0], "total_steps": 1000.0})
+    assert report.late_returns(df, 0.1)["return_mean"].tolist() == [6.0]
+    assert report.late_returns(df, 0.3)["return_mean"].tolist() == [3.75]
+    assert report.late_returns(df, 0.1)["t"].tolist() == [1000]  # the last test's step
+    assert report.final_table(df, late_fraction=0.1)["mean"].tolist() == [6.0]
+    assert report.final_table(df)["mean"].tolist() == [8.0]
 
 
 def test_markdown_table_numbers_and_bold(full_report, runset):
