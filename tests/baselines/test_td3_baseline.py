@@ -142,6 +142,10 @@ def test_td3_learns_pendulum(ray_session, tmp_path):
     out = tmp_path / "learn"
     argv = ["--env", "Pendulum-v1", "--total-steps", "10000", "--seed", "0",
             "--set", "td3.learning_starts=1000", "--set", "terl.test_every=2000",
+            # One CPU, one torch thread: multi-threaded updates collapse when the machine is
+            # busy (1,239 s instead of ~2 min beside other runs, 2026-12-17); the thread count
+            # does not change the arithmetic (docs/configuration.md).
+            "--set", "resources.cpus_per_individual=1",
             "--set", "checkpoint_every=0", "--no-progress", "--out", str(out)]
     assert td3.main(argv) == 0
     tests = assert_shared_format(out, "td3", "Pendulum-v1", 0, 10_000, 5)
