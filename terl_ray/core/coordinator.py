@@ -32,6 +32,7 @@ from terl_ray.core.config import RunConfig, from_dict, to_dict
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError, NonFiniteError
 from terl_ray.core.individual import Individual
+from terl_ray.core.policy import BestTest
 
 Event = dict[str, Any]
 Sink = Callable[[Event], None]
@@ -142,12 +143,10 @@ class Coordinator:
         self.updates_at_restore_point = [0] * cfg.terl.pop_size
         # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
         self.stopped: str | None = None
-        # The best test so far ({t, return_mean, individual}) and the tested actor's weights
-        # then (for policy_best.pt); best_version counts the new bests.
-        self.best_test: dict | None = None
-        self.last_test: dict | None = None  # the latest test, {t, return_mean, individual}
-        self.best_actor: np.ndarray | None = None
-        self.best_version = 0
+        # The best test so far ({t, return_mean, individual}) and the actor it tested (for
+        # policy_best.pt); the latest test.
+        self.best = BestTest()
+        self.last_test: dict | None = None
 
     # ------------------------------------------------------------------ events
 
@@ -379,13 +378,10 @@ class Coordinator:
             rec["due_t"] = [int(x) for x in due]
         if final:
             rec["final"] = True
-        if self.best_test is None or rec["return_mean"] > self.best_test["return_mean"]:
-            # A new best test: keep the actor it tested (policy_best.pt). Fetched now, while
-            # b still holds those weights: one vector per new best, never per step.
-            self.best_actor = np.asarray(self._call(b, "get_actor"), np.float32)
-            self.best_test = {"t": int(rec["t"]), "return_mean": rec["return_mean"], "individual": b}
-            self.best_version += 1
         self.last_test = {"t": int(rec["t"]), "return_mean": rec["return_mean"], "individual": b}
+        # A new best keeps the actor it tested, fetched now while b still holds those
+        # weights: one vector per new best, never per step.
+        self.best.offer(self.last_test, lambda: self._call(b, "get_actor"))
         self.num_tests += 1
         self.last_test_t = self.ctrl.t
         self.emit(rec, ev)
@@ -430,8 +426,8 @@ class Coordinator:
             "last_test_t": self.last_test_t,
             "next_checkpoint_t": self.next_checkpoint_t,
             "elapsed": self.wall_time(),
-            "best_test": self.best_test,
             "last_test": self.last_test,
+            **self.best.state(),
         }
 
     def save_checkpoint(self, run_dir: str | Path) -> Path:
@@ -446,8 +442,7 @@ class Coordinator:
         self._call("buffer", "save", str(tmp / "buffer.npz"))
         if self.velocities is not None:
             np.savez(tmp / "velocities.npz", *self.velocities)
-        if self.best_actor is not None:
-            np.save(tmp / "best_actor.npy", self.best_actor)
+        self.best.save(tmp)
         while self.next_checkpoint_t is not None and self.next_checkpoint_t <= t:
             self.next_checkpoint_t += self.cfg.checkpoint_every
         return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
@@ -467,14 +462,8 @@ class Coordinator:
         self.next_checkpoint_t = st["next_checkpoint_t"]
         self.elapsed_before = st["elapsed"]
         self._t0 = time.perf_counter()
-        # Checkpoints written before the best test was kept have neither: the best then
-        # restarts from the first test after the resume.
-        self.best_test = st.get("best_test")
+        self.best.load(st, ckpt)
         self.last_test = st.get("last_test")
-        best = ckpt / "best_actor.npy"
-        self.best_actor = np.load(best) if (self.best_test is not None and best.exists()) else None
-        if self.best_actor is None:
-            self.best_test = None
         vel = ckpt / "velocities.npz"
         if vel.exists():
             with np.load(vel) as z:

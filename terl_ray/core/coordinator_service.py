@@ -123,17 +123,17 @@ class CoordinatorService:
         driver holds: none removes a stale file)."""
         from terl_ray.core.policy import POLICY_FILES, run_policy_record, write_policy
 
-        c = self.coord
-        if not force and c.best_version == self._best_written:
+        best = self.coord.best
+        if not force and best.version == self._best_written:
             return
-        self._best_written = c.best_version
+        self._best_written = best.version
         path = Path(self.run_dir) / POLICY_FILES["best"]
-        if c.best_actor is None:
+        if best.actor is None:
             path.unlink(missing_ok=True)
             return
-        bt = c.best_test
+        bt = best.test
         meta = {"deployed": bt["actor"]} if "actor" in bt else {}  # which actor of a population method
-        write_policy(path, run_policy_record(self.cfg, self.spec, c.best_actor, which="best", t=int(bt["t"]),
+        write_policy(path, run_policy_record(self.cfg, self.spec, best.actor, which="best", t=int(bt["t"]),
                                              individual=int(bt["individual"]),
                                              return_mean=float(bt["return_mean"]), **meta))
 

@@ -57,6 +57,7 @@ from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Popu
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError, NonFiniteError
+from terl_ray.core.policy import BestTest
 
 #: The individual whose separate test environment runs every test of a population method.
 TEST_INDIVIDUAL = 0
@@ -202,9 +203,7 @@ class GenerationLoop:
         self._batches = 0  # rollout batches in this generation (part of the episode keys)
         # The policy files (CoordinatorService): the best test so far and the actor it
         # tested; the last round of tests (one record per deployed actor).
-        self.best_test: dict | None = None
-        self.best_actor: np.ndarray | None = None
-        self.best_version = 0
+        self.best = BestTest()
         self.last_round: list[dict] = []
         # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
         self.stopped: str | None = None
@@ -311,9 +310,7 @@ class GenerationLoop:
                 rec["final"] = True
             self.num_tests += 1
             summary = {"t": self.t, "return_mean": rec["return_mean"], "individual": int(index), "actor": what}
-            if self.best_test is None or rec["return_mean"] > self.best_test["return_mean"]:
-                self.best_test, self.best_actor = summary, np.asarray(actor, np.float32).copy()
-                self.best_version += 1
+            self.best.offer(summary, actor)
             self.last_round.append(summary)
             self.emit(rec, ev)
         self.last_test_t = self.t
@@ -364,7 +361,7 @@ class GenerationLoop:
         return {"algo": self.cfg.algo, "t": self.t, "started": self.started, "num_events": self.num_events,
                 "num_tests": self.num_tests, "last_test_t": self.last_test_t, "next_test_t": self.next_test_t,
                 "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), "method": mst,
-                "best_test": self.best_test, "best_version": self.best_version, "last_round": self.last_round}
+                "last_round": self.last_round, **self.best.state()}
 
     def save_checkpoint(self, run_dir: str | Path) -> Path:
         """The whole run state to ``run_dir/checkpoints/step_<t>/`` (coordinator's format)."""
@@ -373,8 +370,7 @@ class GenerationLoop:
         self._gather([self.pop.submit("buffer", "save", str(tmp / "buffer.npz"))])
         _, arrays = self.method.state()
         np.savez(tmp / "method.npz", **arrays)
-        if self.best_actor is not None:
-            np.save(tmp / "best_actor.npy", self.best_actor)
+        self.best.save(tmp)
         while self.next_checkpoint_t is not None and self.next_checkpoint_t <= self.t:
             self.next_checkpoint_t += self.cfg.checkpoint_every
         return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
@@ -394,14 +390,8 @@ class GenerationLoop:
         with np.load(ckpt / "method.npz") as z:
             arrays = {k: z[k] for k in z.files}
         self.method.load_state(st["method"], arrays)
-        # Checkpoints written before the policy files existed have no best test: the best
-        # then restarts from the first test after the resume.
-        self.best_test, self.last_round = st.get("best_test"), list(st.get("last_round", []))
-        best = ckpt / "best_actor.npy"
-        self.best_actor = np.load(best) if (self.best_test is not None and best.exists()) else None
-        if self.best_actor is None:
-            self.best_test = None
-        self.best_version = int(st.get("best_version", 0))
+        self.best.load(st, ckpt)
+        self.last_round = list(st.get("last_round", []))
         load_population(ckpt, self.pop, self._gather, self.t)
         # The resources it resumed with (``--set resources.*`` may change them on resume).
         self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name,

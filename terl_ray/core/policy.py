@@ -171,6 +171,57 @@ def write_policy(path: str | Path, record: dict[str, Any]) -> Path:
     return path
 
 
+class BestTest:
+    """The best test of a run so far and the actor it tested: what ``policy_best.pt``
+    holds. The drivers (TERL's coordinator, the ERL-family generation loop) offer every
+    test; a checkpoint keeps it (``best_actor.npy`` beside the driver's state), so a
+    resumed run keeps its best.
+
+    Attributes:
+        test: the best test's summary (``t``, ``return_mean``, ``individual``, and for a
+            population method ``actor``), or None before the first test.
+        actor: the tested actor's flat float32 weights, or None with ``test``.
+        version: how many new bests there were (the policy writer rewrites the file when
+            it changes).
+    """
+
+    FILE = "best_actor.npy"
+
+    def __init__(self) -> None:
+        self.test: dict | None = None
+        self.actor: np.ndarray | None = None
+        self.version = 0
+
+    def offer(self, summary: dict, actor: Any) -> bool:
+        """Keep ``summary`` if its ``return_mean`` beats the best (strictly: a tie keeps the
+        earlier test). ``actor`` is the weights or a callable giving them, so a remote
+        actor is fetched only for a new best. Returns whether it was kept."""
+        if self.test is not None and not summary["return_mean"] > self.test["return_mean"]:
+            return False
+        self.actor = np.array(actor() if callable(actor) else actor, np.float32)
+        self.test = dict(summary)
+        self.version += 1
+        return True
+
+    def state(self) -> dict:
+        """The JSON part of a checkpoint (the weights go to :meth:`save`)."""
+        return {"best_test": self.test, "best_version": self.version}
+
+    def save(self, ckpt: str | Path) -> None:
+        if self.actor is not None:
+            np.save(Path(ckpt) / self.FILE, self.actor)
+
+    def load(self, state: dict, ckpt: str | Path) -> None:
+        """From a checkpoint's state and folder. A checkpoint written before the best test
+        was kept has neither: the best then restarts from the first test after the resume."""
+        path = Path(ckpt) / self.FILE
+        self.test = state.get("best_test")
+        self.actor = np.load(path) if (self.test is not None and path.exists()) else None
+        if self.actor is None:
+            self.test = None
+        self.version = int(state.get("best_version", 0))
+
+
 class Policy:
     """A trained actor as a function ``obs -> action``, noise-free.
 

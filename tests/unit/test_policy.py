@@ -8,7 +8,7 @@ import torch
 
 from terl_ray.core.config import TD3Config
 from terl_ray.core.envs import check_env
-from terl_ray.core.policy import Policy, load_policy, policy_record, write_policy
+from terl_ray.core.policy import BestTest, Policy, load_policy, policy_record, write_policy
 from terl_ray.core.td3 import TD3Learner
 
 
@@ -81,3 +81,38 @@ def test_clear_errors(learner_and_file, tmp_path):
         load_policy(d)(np.zeros(4))
     with pytest.raises(ValueError, match="not a terl_ray policy file"):
         Policy({"format": "other"})
+
+
+def test_best_test_keeps_the_strict_maximum_and_fetches_only_new_bests(tmp_path):
+    tests = [-300.0, -250.0, -250.0, -400.0, -100.0, -120.0]  # best: index 4; the tie at 2 is not new
+    fetched: list[int] = []
+    best = BestTest()
+    kept = []
+    for i, r in enumerate(tests):
+        def fetch(i=i):
+            fetched.append(i)
+            return np.full(3, float(i))
+        kept.append(best.offer({"t": 10 * i, "return_mean": r, "individual": i % 2}, fetch))
+    assert kept == [True, True, False, False, True, False]
+    assert fetched == [0, 1, 4]  # the actor is fetched for a new best only
+    assert best.version == 3 and best.test == {"t": 40, "return_mean": -100.0, "individual": 0}
+    assert best.actor.dtype == np.float32
+    np.testing.assert_array_equal(best.actor, np.full(3, 4.0))
+
+    # A checkpoint round trip keeps the test, the weights and the version.
+    best.save(tmp_path)
+    back = BestTest()
+    back.load(best.state(), tmp_path)
+    assert back.test == best.test and back.version == 3
+    np.testing.assert_array_equal(back.actor, best.actor)
+    # The offered summary is copied: changing the caller's dict later changes nothing.
+    summary = {"t": 99, "return_mean": 0.0, "individual": 1}
+    back.offer(summary, np.zeros(3))
+    summary["return_mean"] = 1e9
+    assert back.test["return_mean"] == 0.0
+
+    # A checkpoint without the weights file (written before the best was kept) restarts the best.
+    stale = BestTest()
+    stale.load({"best_test": {"t": 1, "return_mean": 5.0, "individual": 0}}, tmp_path / "missing")
+    assert stale.test is None and stale.actor is None and stale.version == 0
+    assert stale.offer({"t": 2, "return_mean": -1e6, "individual": 0}, np.ones(2))
