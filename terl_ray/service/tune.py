@@ -120,7 +120,6 @@ def _trainable_for(exp: Experiment):
 
 
 def run_experiment(args: argparse.Namespace, exp: Experiment, storage: Path):
-    import ray
     from ray import tune
 
     from terl_ray.run import init_ray

@@ -1,6 +1,5 @@
 """Integration-test helpers; the session-wide Ray fixture is in tests/conftest.py."""
 
-import os
 
 import pytest
 

@@ -4,11 +4,9 @@ handling it checks."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 
-import pytest
 
 from terl_ray.core.coordinator import list_checkpoints
 from terl_ray.core.outputs import read_events

@@ -16,7 +16,6 @@ from terl_ray.core.config import to_dict
 from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints
 from terl_ray.core.outputs import read_events
 
-from .conftest import TINY
 
 try:  # the independent replay checker of Algorithm 1 (tests/unit/replay.py)
     from tests.unit.replay import check_event_log

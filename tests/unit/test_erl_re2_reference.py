@@ -8,7 +8,6 @@ RL head and an EA head are drawn, so every branch of the update runs.
 
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ import torch
 from terl_ray.core.config import ERLRe2Config
 from terl_ray.core.erl_re2_learner import ERLRe2Learner
 from tests.unit.erl_re2_reference import (RefState, assert_close, assert_weights_close, learner_grads,
-                                          reference_update, t64)
+                                          reference_update)
 
 OBS, ACT, K_EA, BATCH = 5, 2, 3, 32
 LOW, HIGH = (-1.0, 0.0), (1.0, 3.0)  # max_action (1, 1.5), bias (0, 1.5): not symmetric
