@@ -9,7 +9,7 @@
 # results/mujoco-300k/<env>/<algo>-s<seed>/ (scripts/collect_result.sh). Runs go one at a
 # time: TERL uses both cores of a 2-core machine; TD3 is pinned to one CPU
 # (resources.cpus_per_individual=1, one torch thread) so two TD3 runs can go side by side
-# (start two copies of this script with different runs).
+# (start two copies of this script with different runs; a run one copy is doing, the other skips).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 budget=300000
@@ -29,6 +29,11 @@ for r in "${runs[@]}"; do
   out="runs/mujoco-300k/$env/$algo-s$seed"
   if [ -f "$dest/summary.json" ]; then echo "skip: $dest is done"; continue; fi
   mkdir -p "$(dirname "$out")"
+  # One process per run: a second copy of this script (another list of runs) skips a run
+  # the first one is doing instead of resuming it beside it.
+  exec 9>"$out.lock"
+  if ! flock -n 9; then echo "skip: $out is running in another process"; exec 9>&-; continue; fi
+  if [ -f "$dest/summary.json" ]; then echo "skip: $dest is done"; exec 9>&-; continue; fi
   if [ -d "$out/checkpoints" ] && [ ! -f "$out/summary.json" ]; then
     python -m terl_ray.run --resume "$out" --no-progress
   elif [ ! -f "$out/summary.json" ]; then
@@ -43,4 +48,5 @@ for r in "${runs[@]}"; do
     fi
   fi
   scripts/collect_result.sh "$out" "$dest"
+  exec 9>&-
 done
