@@ -307,6 +307,17 @@ def policy_path(run_dir: str | Path, which: str = "final") -> Path:
     return Path(run_dir) / POLICY_FILES[which]
 
 
+def _run_algo(run_dir: Path) -> str | None:
+    """The ``algo`` a run folder's ``config.yaml`` names, or None where it cannot say."""
+    try:
+        import yaml
+
+        cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    except Exception:  # noqa: BLE001 - no or unreadable config: the generic message
+        return None
+    return cfg.get("algo") if isinstance(cfg, dict) else None
+
+
 def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
     """The trained policy of a run folder as a callable ``obs -> action``.
 
@@ -331,6 +342,12 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
         if not p.is_dir():
             raise FileNotFoundError(f"{str(p)!r} is not a run folder (no such directory)")
         if not path.is_file():
+            algo = _run_algo(p)
+            if algo in ("ppo", "sac"):
+                raise FileNotFoundError(
+                    f"{str(p)!r} is an RLlib {algo.upper()} run, which writes no {path.name}: its policy is "
+                    "in its RLlib checkpoint (checkpoints/step_<t>/algorithm; "
+                    "ray.rllib.algorithms.Algorithm.from_checkpoint loads it)")
             when = "at every checkpoint and at its end" if which == "final" else "at its first test"
             raise FileNotFoundError(
                 f"{str(path)!r} does not exist: a run writes {path.name} {when}; finish this one "

@@ -81,6 +81,16 @@ def test_clear_errors(learner_and_file, tmp_path):
         load_policy(d)(np.zeros(4))
     with pytest.raises(ValueError, match="not a terl_ray policy file"):
         Policy({"format": "other"})
+    # An RLlib run keeps its policy in its RLlib checkpoint: say so instead of "resume it".
+    rl = tmp_path / "sac-run"
+    rl.mkdir()
+    (rl / "config.yaml").write_text("algo: sac\nenv: Pendulum-v1\n")
+    with pytest.raises(FileNotFoundError, match=r"is an RLlib SAC run, which writes no policy.pt: its policy "
+                                                r"is in its RLlib checkpoint"):
+        load_policy(rl)
+    (rl / "config.yaml").write_text("algo: td3\n")
+    with pytest.raises(FileNotFoundError, match="does not exist: a run writes policy.pt at every checkpoint"):
+        load_policy(rl)
 
 
 def test_best_test_keeps_the_strict_maximum_and_fetches_only_new_bests(tmp_path):
