@@ -74,8 +74,11 @@ def main() -> int:
     token.write_text(uuid.uuid4().hex)
     token.chmod(0o600)
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    # RAY_DASHBOARD_STARTUP_TIMEOUT_S: Ray gives the dashboard 60 s to register; on a loaded
+    # 2-core machine (the suite beside two training runs) it took longer, and `ray start`
+    # failed with "start_api_server ... Exception". The test's own timeout bounds the wait.
     env.update(PATH=bindir + os.pathsep + env.get("PATH", ""), RAY_AUTH_TOKEN_PATH=str(token),
-               RAY_USAGE_STATS_ENABLED="0")
+               RAY_USAGE_STATS_ENABLED="0", RAY_DASHBOARD_STARTUP_TIMEOUT_S="240")
     gcs, dash, client, agent = (free_port() for _ in range(4))
     address = f"http://127.0.0.1:{dash}"
     result: dict = {"address": address, "temp_dir": str(tmp)}
