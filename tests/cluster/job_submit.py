@@ -96,12 +96,16 @@ def main() -> int:
     signal.signal(signal.SIGTERM, stop)
     t0 = time.time()
     try:
-        while True:  # the jobs API answers once the head (dashboard + job agent) is up
-            r = subprocess.run([ray, "job", "list", "--address", address], env=env,
-                               capture_output=True, text=True)
-            if r.returncode == 0:
+        # Up means `ray start` says so (raylet and the job agent on it registered) and the
+        # jobs API answers. The API alone is not enough: on a loaded machine it answered
+        # while the head node was not yet in the GCS, and the submit then timed out
+        # waiting for a job agent.
+        while True:
+            started = "Ray runtime started" in (tmp / "head.log").read_text(errors="replace")
+            if started and subprocess.run([ray, "job", "list", "--address", address], env=env,
+                                          capture_output=True, text=True).returncode == 0:
                 break
-            if head.poll() is not None or time.time() - t0 > 180:
+            if head.poll() is not None or time.time() - t0 > 240:
                 result["head_log"] = tail((tmp / "head.log").read_text())
                 raise RuntimeError("the Ray head did not come up")
             time.sleep(2)

@@ -61,7 +61,7 @@ def test_job_submit_to_a_real_head(tmp_path):
     """`ray job submit --working-dir <repo> -- python -m terl_ray.run --out <abs>` on a head
     started with `ray start --head`: the job succeeds and leaves a complete run folder."""
     out = tmp_path / "run"
-    r, _ = run_script("job_submit.py", "--out", str(out), timeout=420)
+    r, _ = run_script("job_submit.py", "--out", str(out), timeout=600)
     print(json.dumps({k: v for k, v in r.items() if not k.endswith("tail")}, indent=1))
     assert r["submit_rc"] == 0, r["submit_tail"]
     assert re.search(r"Job 'raysubmit_\w+' succeeded", r["submit_tail"])
