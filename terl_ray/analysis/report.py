@@ -165,6 +165,10 @@ def colours(variants: Sequence[str]) -> dict[str, str]:
 # --------------------------------------------------------------------------- tables
 
 
+#: Table 2 notes "different budgets" when the algorithms' last steps in one environment are
+#: more than this fraction apart (a run ends with the episode that reaches its budget).
+BUDGET_TOLERANCE = 0.01
+
 #: The late-training table averages each run's tests over this last fraction of its budget.
 LATE_FRACTION = 0.1
 
@@ -525,8 +529,11 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
             notes["table"].append(f"{r['env']}: the runs of {label(r['variant'])} end at different steps "
                                   f"({r['final_t_min']:,} to {r['final_t_max']:,})")
     for env, g in table.groupby("env"):
+        # A run stops at the end of the episode (or generation) that reaches its budget, so
+        # the last steps differ a little between runs of one budget; more than
+        # BUDGET_TOLERANCE apart, one algorithm had materially more steps.
         ends = sorted(set(g["final_t_max"]))
-        if len(ends) > 1:
+        if len(ends) > 1 and ends[-1] > (1 + BUDGET_TOLERANCE) * ends[0]:
             notes["table"].append(f"{env}: the algorithms' runs end at different budgets ({', '.join(f'{e:,}' for e in ends)} "
                                   "steps): their final returns are not directly comparable")
     late = final_table(df, main, late_fraction=LATE_FRACTION)

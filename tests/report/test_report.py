@@ -269,3 +269,30 @@ def test_ablations_alone(runset, tmp_path):
     out1 = tmp_path / "abl1"
     written = report.make_report([runset.exploration_only], out1)
     assert "fig5" not in written and "ablation runs were found" in (out1 / "report.md").read_text()
+
+
+def _synthetic_run(root: Path, algo: str, seed: int, last_t: int) -> None:
+    """A run folder of tests only (an RLlib-style layout: no event log needed)."""
+    import yaml
+
+    d = root / f"{algo}-s{seed}"
+    d.mkdir(parents=True)
+    (d / "config.yaml").write_text(yaml.safe_dump({"env": "Pendulum-v1", "algo": algo, "seed": seed,
+                                                   "total_steps": 20_000}))
+    ts = [5_000, 10_000, 15_000, last_t]
+    rows = "".join(f"{t},1,0,{-1000.0 + t / 100},1.0,{t / 100}\n" for t in ts)
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n" + rows)
+
+
+@pytest.mark.parametrize("ppo_end, noted", [(20_150, False), (22_000, True)])
+def test_budget_note_only_when_the_last_steps_are_materially_apart(tmp_path, ppo_end, noted):
+    # A run stops with the episode that reaches its budget: TD3 at 20,050 and PPO at 20,150
+    # had the same budget (0.5% apart); PPO at 22,000 had 10% more steps than TD3.
+    root = tmp_path / "runs"
+    _synthetic_run(root, "td3", 0, 20_050)
+    _synthetic_run(root, "ppo", 0, ppo_end)
+    report.make_report([root], tmp_path / "out")
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert ("end at different budgets" in md) is noted
+    if noted:
+        assert "(20,050, 22,000 steps)" in md
