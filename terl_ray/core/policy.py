@@ -342,8 +342,10 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
         if not p.is_dir():
             raise FileNotFoundError(f"{str(p)!r} is not a run folder (no such directory)")
         if not path.is_file():
+            from terl_ray.baselines import RLLIB_ALGOS
+
             algo = _run_algo(p)
-            if algo in ("ppo", "sac"):
+            if algo in RLLIB_ALGOS:
                 raise FileNotFoundError(
                     f"{str(p)!r} is an RLlib {algo.upper()} run, which writes no {path.name}: its policy is "
                     "in its RLlib checkpoint (checkpoints/step_<t>/algorithm; "
