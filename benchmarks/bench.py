@@ -1,13 +1,15 @@
 """Benchmark suite: prints one table, every row measured side by side in the same run.
 
     python benchmarks/bench.py                  # everything (about 20 minutes on 2 cores)
-    python benchmarks/bench.py --only update    # one section: update | e2e | memory
+    python benchmarks/bench.py --only update    # one section: update | e2e | precision | memory
     python benchmarks/bench.py --steps 20000    # end-to-end budget (default 10,000)
 
 Rows:
-- the float32 matmul rate of this CPU (256x256x256, 1 thread) and the floor it sets for
-  one TD3 update: the update's matrix FLOPs (counted by torch's FlopCounterMode on the
-  real update) divided by that rate;
+- the float32 and the bfloat16 matmul rate of this CPU (256x256x256, 1 thread) and the
+  floor each sets for one TD3 update: the update's matrix FLOPs (counted by torch's
+  FlopCounterMode on the real update) divided by that rate; each precision's update is
+  printed as a ratio to both floors. On a CPU without AMX the bf16 rows run emulated
+  (``TERL_BF16_ANY_CPU=1``, labelled so): bf16 is refused there in real runs;
 - one TD3 update at batch 256, 256-256 networks, Hopper-v5 sizes (11 obs, 3 actions):
   ours in each ``td3.precision`` ('float32', 'bf16'; batches sampled from our buffer
   included) vs Stable-Baselines3's ``TD3.train`` (which samples from its own buffer), at
@@ -99,17 +101,30 @@ def update_flops(learner: TD3Learner, batch: dict) -> int:
 PRECISIONS = ("float32", "bf16")
 
 
+def bf16_label() -> str:
+    """'' on a CPU with AMX; else a note, and bf16 allowed for the benchmark (emulated)."""
+    from terl_ray.core.td3 import cpu_bf16_units
+
+    amx, what = cpu_bf16_units()
+    if amx:
+        return ""
+    os.environ["TERL_BF16_ANY_CPU"] = "1"
+    return f" [emulated: no AMX on {what}]"
+
+
 def bench_update() -> None:
     """One update: our learner in each td3.precision, SB3, and the float32 matmul block that
     sets the floor, all interleaved round by round."""
     print("one TD3 update (batch 256, 256-256, Hopper-v5 sizes)", flush=True)
     buf = filled_buffer()
+    emu = bf16_label()
     for threads in (1, 2):
         torch.set_num_threads(threads)
         ours = {p: TD3Learner(OBS, ACT, [-1.0] * ACT, [1.0] * ACT,
                               TD3Config(torch_threads=threads, precision=p), seed=0) for p in PRECISIONS}
         flops = update_flops(ours["float32"], buf.sample_many(2, B, seed=1))
         a, b = torch.randn(256, 256), torch.randn(256, 256)
+        a16, b16 = a.bfloat16(), b.bfloat16()
         n_mm, k = 100, 30
         seeds = iter(range(10**6))
 
@@ -117,29 +132,42 @@ def bench_update() -> None:
             for _ in range(n_mm):
                 a @ b
 
+        def matmuls16():
+            for _ in range(n_mm):
+                a16 @ b16
+
         def block(learner):  # sampling included, as SB3's train samples from its buffer
             return lambda: learner.updates(buf.sample_many(k, B, seed=next(seeds)))
 
-        fns = {"matmul": matmuls, **{p: block(learner) for p, learner in ours.items()}}
+        fns = {"matmul": matmuls, "matmul16": matmuls16, **{p: block(learner) for p, learner in ours.items()}}
         sb3 = sb3_model(threads)
         if sb3 is not None:
             fns["sb3"] = lambda: sb3.train(gradient_steps=k, batch_size=B)
         res = interleaved(fns, repeats=15)
-        per = {name: (w / k, c / k) for name, (w, c) in res.items() if name != "matmul"}
+        per = {name: (w / k, c / k) for name, (w, c) in res.items() if not name.startswith("matmul")}
         rate_w, rate_c = (2 * 256**3 * n_mm / t for t in res["matmul"])
+        rate16_w = 2 * 256**3 * n_mm / res["matmul16"][0]
         floor_w, floor_c = flops / rate_w, flops / rate_c
+        floor16 = flops / rate16_w
         if threads == 1:
             row("float32 matmul rate, 256^3, 1 thread", f"{rate_w / 1e9:.1f} GFLOP/s",
                 f"(CPU time: {rate_c / 1e9:.1f})")
+            row("bfloat16 matmul rate, 256^3, 1 thread", f"{rate16_w / 1e9:.1f} GFLOP/s",
+                f"{rate16_w / rate_w:.2f}x float32{emu}")
             row("matrix FLOPs of one update (FlopCounterMode)", f"{flops / 1e9:.3f} GFLOP")
-        row(f"floor of one update at {threads} thread(s)", f"{floor_w * 1e3:.2f} ms",
+        row(f"float32 floor of one update at {threads} thread(s)", f"{floor_w * 1e3:.2f} ms",
             f"({rate_w / 1e9:.0f} GFLOP/s; CPU time {floor_c * 1e3:.2f} ms)")
+        row(f"bf16 floor of one update at {threads} thread(s)", f"{floor16 * 1e3:.2f} ms",
+            f"({rate16_w / 1e9:.0f} GFLOP/s){emu}")
         t32 = per["float32"][0]
         for p in PRECISIONS:
             w, c = per[p]
-            note = f"{w / floor_w:.2f}x floor (CPU time {c * 1e3:.2f} ms, {c / floor_c:.2f}x)"
+            note = (f"{w / floor_w:.2f}x float32 floor, {w / floor16:.2f}x bf16 floor "
+                    f"(CPU time {c * 1e3:.2f} ms, {c / floor_c:.2f}x float32 floor)")
             if p != "float32":
-                note += f"; {w / t32:.2f}x float32 (CPU time {c / per['float32'][1]:.2f}x)"
+                note += f"; {w / t32:.2f}x float32 (CPU time {c / per['float32'][1]:.2f}x){emu}"
+                if threads == 1:
+                    note += f"; target <= 1.5 ms: {'met' if w <= 1.5e-3 else 'not met'}"
             row(f"ours td3.precision={p}: one update, {threads} thread(s)", f"{w * 1e3:.2f} ms", note)
         if "sb3" in per:
             w, c = per["sb3"]
@@ -215,6 +243,31 @@ def _sb3_learn(steps: int, threads: int) -> float:
     model.learn(total_timesteps=steps)
     torch.set_num_threads(1)
     return steps / (time.perf_counter() - t)
+
+
+def e2e_precision(steps: int) -> None:
+    """Item 5 of the bf16 work: our TD3 and TERL (paper preset, learning from 1,000) on
+    Hopper-v5, float32 against bf16, each a CLI run in its own process, run one after the
+    other in this order (TD3 f32, TD3 bf16, TERL f32, TERL bf16); env steps/s from
+    summary.json. Skipped on a CPU without AMX (bf16 is refused there)."""
+    from terl_ray.core.td3 import cpu_bf16_units
+
+    print(f"float32 vs bf16 end to end on Hopper-v5, {steps:,} steps, learning from 1,000", flush=True)
+    amx, what = cpu_bf16_units()
+    if not amx:
+        row("float32 vs bf16 end to end", "skipped", f"no AMX on {what}: bf16 is refused there")
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="bench_e2e_prec_"))
+    common = ["--env", "Hopper-v5", "--total-steps", str(steps), "--preset", "paper",
+              "--set", "td3.learning_starts=1000", "--set", "checkpoint_every=0", "--num-cpus", "2"]
+    for algo in ("td3", "terl"):
+        rate = {}
+        for p in PRECISIONS:
+            s, wall = _cli_run(tmp / f"{algo}-{p}", "--algo", algo, *common, "--set", f"td3.precision={p}")
+            rate[p] = s["env_steps_per_s"]
+            row(f"{algo} td3.precision={p}, env steps/s", f"{rate[p]:.1f}", f"process wall {wall:.0f} s")
+        target = 2.5 if algo == "td3" else 2.0
+        row(f"{algo}: bf16 / float32 env steps/s", f"{rate['bf16'] / rate['float32']:.2f}x", f"target >= {target}x")
 
 
 #: Filled in by e2e() from the TERL run's summary.json, printed by memory().
@@ -294,7 +347,7 @@ def memory() -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--only", choices=["update", "e2e", "memory"])
+    p.add_argument("--only", choices=["update", "e2e", "precision", "memory"])
     p.add_argument("--steps", type=int, default=10_000)
     a = p.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, torch {torch.__version__}", flush=True)
@@ -302,6 +355,8 @@ def main() -> None:
         bench_update()
     if a.only in (None, "e2e"):
         e2e(a.steps)
+    if a.only in (None, "precision"):
+        e2e_precision(a.steps)
     if a.only in (None, "memory"):
         memory()  # (its per-process rows of a real run come from e2e)
     gc.collect()

@@ -44,7 +44,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this copy of the repository, whatever is installed
 
-from terl_ray.core.td3 import TD3Learner  # noqa: E402
+from terl_ray.core.td3 import TD3Learner, cpu_bf16_units  # noqa: E402
 from tests.unit import td3_reference as ref  # noqa: E402
 
 BATCHES = (256, 1024)
@@ -148,7 +148,8 @@ def timing(cuda: bool, rounds: int, k_cuda: int, k_cpu: int, threads: int) -> tu
         for precision in precisions:
             for graphs in (False, True):
                 rows.append((f"CUDA {'graphs' if graphs else 'eager'}, {precision}", "cuda", graphs, precision))
-    for precision in ("float32", "bf16"):
+    # bf16 on the CPU only where AMX is (elsewhere it is refused: emulated, slower than float32).
+    for precision in ("float32", "bf16") if cpu_bf16_units()[0] else ("float32",):
         rows.append((f"CPU eager, {precision}, {threads} thread{'s' if threads > 1 else ''}", "cpu", False,
                      precision))
     learners, data, times = {}, {}, {}

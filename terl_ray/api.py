@@ -161,7 +161,7 @@ def train(
             --resume RUN_DIR`` continues it.
     """
     from terl_ray.core.envs import check_env
-    from terl_ray.run import Prepared, apply_algo, default_out, execute, init_ray, new_run_dir
+    from terl_ray.run import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
 
     cfg, schedule_given = _build_config(config, preset, {
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
@@ -171,6 +171,7 @@ def train(
     })
     cfg = apply_algo(cfg, schedule_given)
     check_env(cfg.env)
+    check_precision(cfg)
     if progress is not None and not callable(progress):
         raise ConfigError(f"progress = {progress!r} is invalid: give a function progress(t, metrics), or None")
     run_dir = new_run_dir(Path(out) if out is not None else default_out(cfg), flag="out")

@@ -198,14 +198,29 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
         if sets:
             cfg = run_config(to_dict(cfg), **sets)
         check_env(cfg.env)
+        check_precision(cfg)
         import json
 
         kept = json.loads((ckpt / "coordinator.json").read_text())["num_events"]
         return args, Prepared(cfg, run_dir, ckpt, kept)
     cfg = resolve_config(args)
     check_env(cfg.env)
+    check_precision(cfg)
     run_dir = new_run_dir(Path(args.out) if args.out else default_out(cfg))
     return args, Prepared(cfg, run_dir, None, 0)
+
+
+def check_precision(cfg: RunConfig) -> None:
+    """``td3.precision`` as this machine would run it: 'bf16' on a CPU without AMX is
+    refused here, before Ray starts (the learner checks again where it runs)."""
+    if cfg.algo in ("ppo", "sac") or cfg.td3.precision == "float32":
+        return
+    from terl_ray.core.td3 import resolve_device, resolve_precision
+
+    try:
+        resolve_precision(cfg.td3.precision, resolve_device(cfg.td3.device))
+    except (ValueError, RuntimeError) as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def init_ray(address: str | None, num_cpus: int) -> None:

@@ -32,7 +32,6 @@ buffer ``td3.sample_chunk`` updates at a time. Nothing per step crosses Ray.
 
 from __future__ import annotations
 
-import contextlib
 from typing import Callable, Iterable
 
 import numpy as np
@@ -41,50 +40,50 @@ import torch
 from terl_ray.core.td3 import TD3Learner, _actor_grads, _adam, _critic_grads, _target
 
 
-def _amp(learner: TD3Learner):
-    if learner._bf16:
-        return torch.autocast(learner.device.type, dtype=torch.bfloat16), (lambda gs: [g.float() for g in gs])
-    return contextlib.nullcontext(), (lambda gs: gs)
-
-
 def critic_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) -> int:
     """``CriticTD3.update`` once per batch, the learner's current actor as target policy,
-    then polyak on the critic target only. Returns the number of updates."""
+    then polyak on the critic target only. Returns the number of updates.
+
+    In ``td3.precision`` bf16 the products read the learner's bfloat16 shadows, refreshed
+    after each step as in ``TD3Learner._step``."""
     cfg = learner.cfg
-    amp, f32 = _amp(learner)
     tgt = [p.detach() for p in learner.critic_target.parameters()]
     src = [p.detach() for p in learner.critic.parameters()]
     done = 0
-    with torch.no_grad(), amp:
+    with torch.no_grad():
+        learner._refresh("critic", "actor", "targets")
         for batches in chunks:
             tb = {k: learner._tensor(v) for k, v in batches.items()}
-            x = torch.cat([tb["obs"], tb["act"]], dim=-1)
+            x = learner._lo(torch.cat([tb["obs"], tb["act"]], dim=-1))
             nd = torch.rsub(tb["term"], 1.0).mul_(cfg.discount)
             n = x.shape[1]
-            for xj, rew, ndj, next_obs in zip(x.unbind(0), tb["rew"].unbind(0), nd.unbind(0), tb["next_obs"].unbind(0)):
+            next_obs_all = learner._lo(tb["next_obs"])
+            for xj, rew, ndj, next_obs in zip(x.unbind(0), tb["rew"].unbind(0), nd.unbind(0), next_obs_all.unbind(0)):
                 eps = torch.randn((n, learner.act_dim), generator=learner.gen, device=learner.device)
                 y = _target(learner._a, learner._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
                             learner._scale, learner._bias, learner._low, learner._high)
                 grads, _ = _critic_grads(learner._c, learner._c_wt, xj, y)
-                learner._critic_adam.step(f32(grads))
+                learner._critic_adam.step(learner._f32(grads))
                 torch._foreach_lerp_(tgt, src, cfg.tau)
+                learner._refresh("critic", "targets")
                 done += 1
     return done
 
 
 def actor_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) -> int:
     """``Actor.update`` once per batch: an Adam step on -Q1(s, pi(s)).mean()."""
-    amp, f32 = _amp(learner)
     done = 0
-    with torch.no_grad(), amp:
+    with torch.no_grad():
+        learner._refresh("critic", "actor")
         for batches in chunks:
-            obs_all = learner._tensor(batches["obs"])
+            obs_all = learner._lo(learner._tensor(batches["obs"]))
             n = obs_all.shape[1]
             dq = torch.full((n, 1), -1.0 / n, device=learner.device)
             for obs in obs_all.unbind(0):
                 grads, _ = _actor_grads(learner._a, learner._a_w, learner._q1, learner._q1_wt, learner._q1_wa_t, obs,
                                         dq, learner._scale, learner._bias)
-                learner._actor_adam.step(f32(grads))
+                learner._actor_adam.step(learner._f32(grads))
+                learner._refresh("actor")
                 done += 1
     return done
 

@@ -59,10 +59,12 @@ class TD3Config:
     torch_threads: int = 1
     """Torch intra-op threads per learner process (1 is fastest for 256-wide nets)."""
     precision: str = "float32"
-    """Matrix products of the TD3 update: 'float32' (exact TD3), or 'bf16' (torch.autocast to
-    bfloat16; float32 master weights, gradients, Adam state and critic output layer, so Q
-    and the TD error are float32): ~0.8x the float32 update time on a CPU with AMX, and it
-    learned Pendulum-v1 as well as float32 (8 seeds, 10k steps)."""
+    """Matrix products of the TD3 update: 'float32' (exact TD3; the default), 'bf16'
+    (bfloat16 operands with float32 master weights, gradients, Adam state and critic output
+    layer, so Q and the TD error are float32; needs a CPU with AMX, refused elsewhere, or a
+    GPU), or 'auto' (bf16 on a CPU with AMX, float32 on any other CPU and on CUDA), resolved
+    where the learner runs. Acting is float32 in all three. Not the default: bf16's learning
+    parity with float32 at the study budget is not measured yet (docs/performance.md)."""
     cuda_graphs: bool = False
     """CUDA only (td3.device 'cuda', 'cuda:N', or 'auto' on a GPU machine): run each update as
     one CUDA-graph replay (captured once per batch size and step kind, Adam and targets
@@ -526,7 +528,7 @@ class RunConfig:
 
 
 SCHEDULES = ("sequential", "parallel")
-TD3_PRECISIONS = ("float32", "bf16")
+TD3_PRECISIONS = ("float32", "bf16", "auto")
 ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
 #: Population methods run by the generation loop (terl_ray.core.generations).
 GENERATION_ALGOS = ("erl", "cemrl", "pderl", "erl-re2")

@@ -42,10 +42,23 @@ by one (counted at Hopper sizes; some are views). At batch 256 on a GPU the laun
 not the kernels, are expected to dominate an eager update (not measured yet:
 ``benchmarks/gpu_check.py``).
 
-``td3.precision = 'bf16'`` runs the matrix products of the update (forward and backward)
-under ``torch.autocast(dtype=torch.bfloat16)``, with float32 master weights, gradients
-and Adam state; the critics' output layer stays float32, so Q, the TD target and the TD
-error are float32 (see ``_q_head``).
+``td3.precision = 'bf16'`` runs the update's matrix products on bfloat16 operands, written
+out like the float32 path rather than under ``torch.autocast`` (which cast every weight at
+every product: 56 casts an update, a fifth of its time, measured on an AMX CPU). The
+float32 parameters stay the master weights; beside them the learner keeps bfloat16
+*shadows* of every weight and bias a bf16 product reads, refreshed by one
+``torch._foreach_copy_`` after each optimiser step (the critic's after its step, the actor's
+and both targets' after the actor and polyak steps) and once at the start of every
+``updates`` call (so any write to the weights between calls, a PSO step or a checkpoint
+load, is seen). The batch is cast once per call, for all k updates. Activations stay
+bfloat16 from layer to layer; the products accumulate in float32 and round their output
+to bfloat16. Float32 are: the master weights, every gradient handed to Adam (the bf16
+weight gradients are cast, the bias gradients are float32 sums), the Adam state, the
+critics' output layer (Q, the TD target, the min over the twins, the TD error and the
+losses: see ``_q_head``), the tanh of the actor's output and the action built from it.
+Acting (batch 1) is float32. ``resolve_precision`` probes the CPU once: bf16 needs AMX
+(``amx_bf16``), without it the products run emulated and slower than float32, so an
+explicit 'bf16' is refused there in one line and ``'auto'`` means float32 there.
 
 Measured on the reference CPU (Xeon with AMX, one thread) and not kept, because not
 faster: ``torch.compile`` of the three functions below (inductor, default and
@@ -56,9 +69,10 @@ preallocated ``out=`` buffers (within noise, and ``out=`` does not mix with auto
 
 from __future__ import annotations
 
-import contextlib
 import copy
+import functools
 import math
+import os
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -81,6 +95,61 @@ def resolve_device(name: str) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise RuntimeError(f"td3.device = {name!r} but no CUDA device is visible: use 'cpu' or 'auto'")
     return dev
+
+
+#: ``td3.precision`` values: 'auto' resolves to one of the other two where the learner runs.
+PRECISIONS = ("float32", "bf16", "auto")
+LOW = torch.bfloat16  # the dtype of the bf16 path's products
+_ANY_CPU_ENV = "TERL_BF16_ANY_CPU"  # '1': allow bf16 on a CPU without AMX (numerics checks, tests)
+
+
+@functools.lru_cache(maxsize=None)
+def cpu_bf16_units() -> tuple[bool, str]:
+    """(whether this CPU has AMX bf16 tiles, a short description), probed once per process.
+
+    AMX (``amx_bf16`` and ``amx_tile``) is what makes a bfloat16 product faster than float32
+    on a CPU (~5x at 256^3 on a Xeon with AMX); without it oneDNN emulates bf16 with float32
+    FMAs plus conversions, slower than float32 itself (measured ~4x slower at 256^3 on an
+    AVX-512 Xeon without AMX). Read from torch's cpuinfo (``torch._C._cpu``), else from
+    ``/proc/cpuinfo``."""
+    flags: dict = {}
+    try:
+        flags = dict(torch._C._cpu._get_cpu_capability())
+    except Exception:  # pragma: no cover - a torch without the probe
+        try:
+            line = next(ln for ln in open("/proc/cpuinfo") if ln.startswith("flags"))
+            flags = {f: True for f in line.split(":", 1)[1].split()}
+        except (OSError, StopIteration):
+            flags = {}
+    amx = bool(flags.get("amx_bf16")) and bool(flags.get("amx_tile"))
+    name = str(flags.get("cpu_name", "this CPU"))
+    have = [f for f in ("amx_bf16", "avx512_bf16", "avx512_f", "avx512f", "avx2") if flags.get(f)]
+    return amx, f"{name} ({', '.join(have) or 'no AVX flags read'})"
+
+
+def resolve_precision(precision: str, device: torch.device | str) -> str:
+    """The precision a learner on ``device`` runs: 'float32' or 'bf16'.
+
+    'auto': bf16 on a CPU with AMX, float32 elsewhere (CUDA included: bf16 learning parity
+    has not been measured on a GPU). 'bf16' on a CPU without AMX raises a one-line
+    ValueError (its products would run slower than float32), unless the environment sets
+    ``TERL_BF16_ANY_CPU=1`` (to check bf16 numerics on any CPU, as the tests do)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"td3.precision = {precision!r}: use 'float32', 'bf16' or 'auto'")
+    dev = torch.device(device)
+    if precision == "float32":
+        return "float32"
+    if dev.type != "cpu":
+        return "bf16" if precision == "bf16" else "float32"
+    amx, what = cpu_bf16_units()
+    if precision == "auto":
+        return "bf16" if amx else "float32"
+    if not amx and os.environ.get(_ANY_CPU_ENV) != "1":
+        raise ValueError(
+            f"td3.precision = 'bf16' needs a CPU with AMX bf16 units, and {what} has none, so its bf16 "
+            f"products would run slower than float32: use td3.precision 'float32' or 'auto' "
+            f"(bf16 only where AMX is), or set {_ANY_CPU_ENV}=1 to run bf16 anyway")
+    return "bf16"
 
 
 def _init_linear_(w: torch.Tensor, b: torch.Tensor, fan_in: int) -> None:
@@ -221,10 +290,25 @@ class _AdamKernel:
 #   actor:  W (in, out) = nn.Linear.weight.t(), b (out,)
 #   critic: W (2, in, out), b (2, 1, out)       (both critics, batched)
 #   q1:     W (in, out), b (out,)               (slice 0 of the critic)
+#
+# The same code runs both precisions. In float32 every tensor is float32 and every
+# ``.to(dtype)`` / ``.float()`` below returns its argument itself (no copy, no change of
+# a single bit). In bf16 the layer lists hold bfloat16 shadows of the weights, except the
+# critics' output layer (float32 masters), and the inputs come as bfloat16: each cast
+# below is where a float32 value enters a bf16 product or leaves one.
+
+_F32 = torch.float32
+
+
+def _sum_f32(g: torch.Tensor, dim: int, keepdim: bool = False) -> torch.Tensor:
+    """A bias gradient: the sum over the batch, accumulated and returned in float32."""
+    if g.dtype == _F32:
+        return g.sum(dim=dim, keepdim=keepdim)
+    return g.sum(dim=dim, keepdim=keepdim, dtype=_F32)
 
 
 def _actor_forward(layers, obs, keep: bool):
-    """tanh(pre-activation) of the policy, and the hidden activations if ``keep``."""
+    """tanh(pre-activation) of the policy (float32), and the hidden activations if ``keep``."""
     hs = [obs]
     h = obs
     last = len(layers) - 1
@@ -234,55 +318,66 @@ def _actor_forward(layers, obs, keep: bool):
             h = h.relu_()
             if keep:
                 hs.append(h)
-    return h.tanh_(), hs
+    return h.float().tanh_(), hs
 
 
 def _q_head(b, h, w):
-    """The critics' output layer, Q = h @ W + b (2, B, 1), always in float32: under bf16
-    autocast the hidden activations h are bfloat16, and a bfloat16 Q (8 significant bits:
-    a spacing of 4 at |Q| = 1000) would drown the TD error in rounding. This layer is a
-    matrix-vector product, so float32 costs nothing here but casting h."""
-    if h.dtype == w.dtype:
-        return torch.baddbmm(b, h, w)
-    with torch.autocast(h.device.type, enabled=False):
-        return torch.baddbmm(b, h.to(w.dtype), w)
+    """The critics' output layer, Q = h @ W + b (2, B, 1), always in float32: in bf16 the
+    hidden activations h are bfloat16, and a bfloat16 Q (8 significant bits: a spacing of
+    4 at |Q| = 1000) would drown the TD error in rounding. This layer is a matrix-vector
+    product, so float32 costs nothing here but casting h (the caller passes h float32)."""
+    return torch.baddbmm(b, h, w)
+
+
+def _twin_q(critic, x, keep: bool):
+    """Q1 and Q2 at x = [obs, act] (B, in), shape (2, B, 1), float32; and, if ``keep``, the
+    input of every layer (x, then each hidden activation; the last one float32, as the
+    output layer reads it)."""
+    h = x.expand(2, -1, -1)
+    hs = [h]
+    for w, b in critic[:-1]:
+        h = torch.baddbmm(b, h, w).relu_()
+        if keep:
+            hs.append(h)
+    h = h.float()
+    if keep:
+        hs[-1] = h
+    return _q_head(critic[-1][1], h, critic[-1][0]), hs
 
 
 def _target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip, scale, bias, low, high):
     """y = r + gamma (1 - term) min(Q1', Q2')(s', clip(pi'(s') + clip(sigma eps, -c, c) max_a, low, high)).
 
-    ``eps`` is N(0, 1) of shape (B, act); ``nd`` = gamma (1 - term)."""
+    ``eps`` is N(0, 1) of shape (B, act); ``nd`` = gamma (1 - term); ``next_obs`` in the
+    dtype of the products (the action joins it there)."""
     noise = (eps * policy_noise).clamp_(-noise_clip, noise_clip).mul_(scale)
     t, _ = _actor_forward(actor_t, next_obs, keep=False)
     a = torch.addcmul(bias, t, scale).add_(noise)
     a = torch.clamp_(a, low, high)
-    h = torch.cat([next_obs, a], dim=1).expand(2, -1, -1)
-    for w, b in critic_t[:-1]:
-        h = torch.baddbmm(b, h, w).relu_()
-    return torch.addcmul(rew, nd, _q_head(critic_t[-1][1], h, critic_t[-1][0]).amin(dim=0))
+    q, _ = _twin_q(critic_t, torch.cat([next_obs, a.to(next_obs.dtype)], dim=1), keep=False)
+    return torch.addcmul(rew, nd, q.amin(dim=0))
 
 
 def _critic_grads(critic, critic_wt, x, y):
     """Gradients of MSE(Q1, y) + MSE(Q2, y) in the optimiser's order (weights, then
     biases), and the sum of squared TD errors (the loss times the batch size).
 
-    ``x`` = [obs, act] (B, in); ``critic_wt`` holds each W transposed, (2, out, in)."""
+    ``x`` = [obs, act] (B, in) in the products' dtype; ``critic_wt`` holds each W
+    transposed, (2, out, in). Weight gradients come in their layer's dtype, bias
+    gradients in float32."""
     n = x.shape[0]
-    h = x.expand(2, -1, -1)
-    hs = [h]
+    q, hs = _twin_q(critic, x, keep=True)
     last = len(critic) - 1
-    for w, b in critic[:-1]:
-        h = torch.baddbmm(b, h, w).relu_()
-        hs.append(h)
-    d = _q_head(critic[-1][1], h, critic[-1][0]).sub_(y)  # (2, B, 1): Q - y, float32
+    d = q.sub_(y)  # (2, B, 1): Q - y, float32
     sq = torch.vdot(d.view(-1), d.view(-1))
     g = d.mul_(2.0 / n)  # dL/dQ
     gw, gb = [], []
     for i in range(last, -1, -1):
         gw.append(torch.bmm(hs[i].transpose(1, 2), g))
-        gb.append(g.sum(dim=1, keepdim=True))
+        gb.append(_sum_f32(g, 1, keepdim=True))
         if i:
             g = _relu_inplace(torch.bmm(g, critic_wt[i]), hs[i])
+            g = g.to(critic_wt[i - 1].dtype)
     gw.reverse()
     gb.reverse()
     return gw + gb, sq
@@ -298,13 +393,15 @@ def _actor_grads(actor, actor_w, q1, q1_wt, q1_wa_t, obs, dq, scale, bias):
 
     ``actor_w`` holds nn.Linear weights (out, in); ``q1_wt`` each Q1 weight transposed
     (out, in); ``q1_wa_t`` the action rows of Q1's first layer, transposed (H, act);
-    ``dq`` = -1/B, shape (B, 1)."""
+    ``dq`` = -1/B, shape (B, 1); ``obs`` in the products' dtype."""
     t, hs = _actor_forward(actor, obs, keep=True)
     a = torch.addcmul(bias, t, scale)
-    z = torch.cat([obs, a], dim=1)
+    z = torch.cat([obs, a.to(obs.dtype)], dim=1)
     zs = [z]
     last = len(q1) - 1
     for i, (w, b) in enumerate(q1):
+        if i == last:  # the float32 head: its input (kept for the ReLU mask below) in float32
+            z = zs[last] = z.to(w.dtype)
         z = torch.addmm(b, z, w)
         if i < last:
             z = z.relu_()
@@ -312,11 +409,12 @@ def _actor_grads(actor, actor_w, q1, q1_wt, q1_wa_t, obs, dq, scale, bias):
     qsum = z.sum(dtype=torch.float32)
     g = dq
     for i in range(last, 0, -1):
-        g = _relu_inplace(torch.mm(g, q1_wt[i]), zs[i])
-    g = _tanh_bw(torch.mm(g, q1_wa_t).mul_(scale), t)  # dL/d(pre-tanh)
+        g = _relu_inplace(torch.mm(g.to(q1_wt[i].dtype), q1_wt[i]), zs[i])
+    g = _tanh_bw(torch.mm(g.to(q1_wa_t.dtype), q1_wa_t).float().mul_(scale), t)  # dL/d(pre-tanh), float32
     grads: list[torch.Tensor] = []
     for i in range(len(actor) - 1, -1, -1):
-        grads.append(g.sum(dim=0))
+        grads.append(_sum_f32(g, 0))
+        g = g.to(hs[i].dtype)
         grads.append(torch.mm(g.t(), hs[i]))
         if i:
             g = _relu_inplace(torch.mm(g, actor_w[i]), hs[i])
@@ -378,8 +476,8 @@ class TD3Learner:
             the global torch RNG is left as it was.
 
     Raises:
-        ValueError: an unknown ``precision``, or ``cuda_graphs`` on a device that is not
-            CUDA.
+        ValueError: an unknown ``precision``, 'bf16' on a CPU without AMX (see
+            :func:`resolve_precision`), or ``cuda_graphs`` on a device that is not CUDA.
     """
 
     def __init__(
@@ -393,9 +491,9 @@ class TD3Learner:
     ):
         self.cfg = cfg
         self.device = resolve_device(cfg.device)
-        if cfg.precision not in ("float32", "bf16"):
-            raise ValueError(f"td3.precision = {cfg.precision!r}: use 'float32' or 'bf16'")
-        self._bf16 = cfg.precision == "bf16"
+        #: The precision this learner runs ('float32' or 'bf16'; 'auto' resolved here, where it runs).
+        self.precision = resolve_precision(cfg.precision, self.device)
+        self._bf16 = self.precision == "bf16"
         # getattr: a config pickled before the field existed has no cuda_graphs (= off).
         self._use_graphs = bool(getattr(cfg, "cuda_graphs", False))
         if self._use_graphs and self.device.type != "cuda":
@@ -442,26 +540,49 @@ class TD3Learner:
         # A graph replays its kernels on the tensors bound when it was captured: any
         # rebinding (new Adam state after a load, a released critic) means recapturing.
         self._graphs = {}
+        # bf16: the bfloat16 shadow of each master tensor a bf16 product reads, per group
+        # (what one optimiser step changes); float32: the masters themselves, no groups.
+        groups: dict[str, tuple[list[torch.Tensor], list[torch.Tensor]]] = {
+            "critic": ([], []), "actor": ([], []), "targets": ([], [])}
+
+        def lo(t: torch.Tensor, group: str) -> torch.Tensor:
+            t = t.detach()
+            if not self._bf16:
+                return t
+            sh = torch.empty_like(t, dtype=LOW)
+            groups[group][0].append(sh)
+            groups[group][1].append(t)
+            return sh
+
         lin = [m for m in self.actor.net if isinstance(m, nn.Linear)]
         tlin = [m for m in self.actor_target.net if isinstance(m, nn.Linear)]
-        self._a = [(m.weight.detach().t(), m.bias.detach()) for m in lin]
-        self._a_w = [m.weight.detach() for m in lin]
-        self._at = [(m.weight.detach().t(), m.bias.detach()) for m in tlin]
+        aw = [(lo(m.weight, "actor"), lo(m.bias, "actor")) for m in lin]
+        self._a = [(w.t(), b) for w, b in aw]
+        self._a_w = [w for w, _ in aw]
+        self._at = [(lo(m.weight, "targets").t(), lo(m.bias, "targets")) for m in tlin]
         self._actor_adam = _AdamKernel(self.actor_opt)
+        self._shadows = groups
         if self.critic is None:
+            self._refresh("actor", "targets")
             return
-        ws = [w.detach() for w in self.critic.weights]
-        bs = [b.detach() for b in self.critic.biases]
+        last = len(self.critic.weights) - 1
+
+        def twin(c, group):  # hidden layers in the products' dtype, the output layer float32
+            return ([lo(w, group) if i < last else w.detach() for i, w in enumerate(c.weights)],
+                    [lo(b, group) if i < last else b.detach() for i, b in enumerate(c.biases)])
+
+        ws, bs = twin(self.critic, "critic")
         self._c = list(zip(ws, bs))
         self._c_wt = [w.transpose(1, 2) for w in ws]
         self._q1 = [(w[0], b[0, 0]) for w, b in zip(ws, bs)]
         self._q1_wt = [w[0].t() for w in ws]
         self._q1_wa_t = ws[0][0, self.obs_dim:, :].t()
-        self._ct = [(w.detach(), b.detach()) for w, b in zip(self.critic_target.weights, self.critic_target.biases)]
+        self._ct = list(zip(*twin(self.critic_target, "targets")))
         self._critic_adam = _AdamKernel(self.critic_opt)
         # Polyak: critic and actor targets in one foreach kernel.
         self._tgt = [p.detach() for p in (*self.critic_target.parameters(), *self.actor_target.parameters())]
         self._src = [p.detach() for p in (*self.critic.parameters(), *self.actor.parameters())]
+        self._refresh("critic", "actor", "targets")
         if self._use_graphs and not (self._actor_adam.direct and self._critic_adam.direct):
             # The graphed step snapshots and restores the Adam state it knows around its
             # warm-up; Optimizer.step() would create state of its own there.
@@ -494,13 +615,18 @@ class TD3Learner:
         t = torch.from_numpy(v) if v.flags.writeable and v.flags.c_contiguous else torch.tensor(v)
         return t.to(self.device)
 
-    def _amp(self):
+    def _refresh(self, *groups: str) -> None:
+        """bf16: copy the float32 masters of these shadow groups ('critic', 'actor',
+        'targets') into their bfloat16 shadows, one foreach kernel. float32: nothing."""
         if not self._bf16:
-            return contextlib.nullcontext()
-        # cache_enabled=False: autocast's cache of cast weights must be off under graph
-        # capture (it only ever holds leaf tensors that require grad, none here, so the
-        # eager path loses nothing).
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, cache_enabled=False)
+            return
+        dst = [t for g in groups for t in self._shadows[g][0]]
+        if dst:
+            torch._foreach_copy_(dst, [t for g in groups for t in self._shadows[g][1]])
+
+    def _lo(self, t: torch.Tensor) -> torch.Tensor:
+        """``t`` in the dtype of the products (a copy in bf16, ``t`` itself in float32)."""
+        return t.to(LOW) if self._bf16 else t
 
     def _f32(self, grads: list[torch.Tensor]) -> list[torch.Tensor]:
         return [g.float() for g in grads] if self._bf16 else grads
@@ -527,6 +653,8 @@ class TD3Learner:
         dq = self._dq.get(n)
         if dq is None:
             dq = self._dq[n] = torch.full((n, 1), -1.0 / n, device=self.device)
+        with torch.no_grad():  # the weights may have been written since the last call (PSO, a load)
+            self._refresh("critic", "actor", "targets")
         run = self._run_graphed if self._use_graphs else self._run_eager
         sums, n_actor = run(x, tb["obs"], tb["next_obs"], tb["rew"], nd, dq)
         sums = sums.tolist()  # the one host sync of the call
@@ -536,8 +664,9 @@ class TD3Learner:
         return k
 
     def _step(self, x, obs, rew, nd, next_obs, eps, dq, actor_step: bool):
-        """One TD3 update on one batch, under no_grad and the precision's autocast: the
-        critic step and, if ``actor_step``, the actor step and the polyak step. Returns the
+        """One TD3 update on one batch, under no_grad: the critic step and, if
+        ``actor_step``, the actor step and the polyak step (``x``, ``obs`` and ``next_obs`` in
+        the products' dtype; each step refreshes the shadows it changed). Returns the
         sum of squared TD errors and, after an actor step, sum_b Q1 (else None), as device
         tensors."""
         cfg = self.cfg
@@ -545,12 +674,14 @@ class TD3Learner:
                     self._scale, self._bias, self._low, self._high)
         grads, sq = _critic_grads(self._c, self._c_wt, x, y)
         self._critic_adam.step(self._f32(grads))
+        self._refresh("critic")  # the actor step below reads the critic after this step
         if not actor_step:
             return sq, None
         grads, qsum = _actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
                                    self._scale, self._bias)
         self._actor_adam.step(self._f32(grads))
         torch._foreach_lerp_(self._tgt, self._src, cfg.tau)
+        self._refresh("actor", "targets")
         return sq, qsum
 
     def _run_eager(self, x, obs, next_obs, rew, nd, dq):
@@ -558,7 +689,8 @@ class TD3Learner:
         of actor steps)."""
         n = x.shape[1]
         critic_sq, actor_qs = [], []
-        with torch.no_grad(), self._amp():
+        with torch.no_grad():
+            x, obs, next_obs = self._lo(x), self._lo(obs), self._lo(next_obs)  # all k batches at once
             for xj, oj, rj, ndj, noj in zip(x.unbind(0), obs.unbind(0), rew.unbind(0), nd.unbind(0),
                                             next_obs.unbind(0)):
                 self.total_it += 1
@@ -612,8 +744,9 @@ class TD3Learner:
         return out
 
     def _graph_body(self, st: _Static, dq: torch.Tensor, actor_step: bool) -> None:
-        with torch.no_grad(), self._amp():
-            sq, qsum = self._step(st.x, st.obs, st.rew, st.nd, st.next_obs, st.eps, dq, actor_step)
+        with torch.no_grad():
+            sq, qsum = self._step(self._lo(st.x), self._lo(st.obs), st.rew, st.nd, self._lo(st.next_obs), st.eps, dq,
+                                  actor_step)
             self._acc[0].add_(sq)
             if qsum is not None:
                 self._acc[1].add_(qsum)
@@ -680,6 +813,8 @@ class TD3Learner:
         self.critic = self.critic_target = self.critic_opt = None
         self._c = self._c_wt = self._q1 = self._q1_wt = self._q1_wa_t = self._ct = None
         self._critic_adam = self._tgt = self._src = None
+        if self._bf16:  # the shadows of the critic and of both targets go with it
+            self._shadows["critic"] = self._shadows["targets"] = ([], [])
         self._graphs = {}  # they update the critic: never replay them again
 
     # ----------------------------------------------------------------- checkpoints

@@ -273,4 +273,7 @@ def test_gpu_check_runs_without_cuda_with_torch_and_numpy_only():
     assert "no CUDA device" in out and "FAIL" not in out
     assert "ok    cpu: two updates = float64 reference, Hopper sizes" in out
     rows = [line for line in out.splitlines() if line.startswith("| CPU eager")]
-    assert len(rows) == 2 and all(line.count(" ms") == 2 for line in rows), out
+    from terl_ray.core.td3 import cpu_bf16_units
+
+    # float32, and bf16 only on a CPU with AMX (refused, so not timed, elsewhere)
+    assert len(rows) == (2 if cpu_bf16_units()[0] else 1) and all(line.count(" ms") == 2 for line in rows), out

@@ -101,7 +101,7 @@ def test_hopper_sizes_match_float64_reference(device):
     assert differ <= FLIP_LIMIT_HOPPER
 
 
-# --------------------------------------------------------------------------- bf16 autocast
+# --------------------------------------------------------------------------- bf16
 
 
 def rel_err(got, want):
@@ -116,10 +116,11 @@ def _cat(ts):
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("sp,cfg,seed", [pytest.param(SMALL, CFG, 5, id="32-24"),
                                          pytest.param(HOPPER, TD3Config(), 6, id="hopper")])
-def test_bf16_autocast_stays_close_and_keeps_float32_state(sp, cfg, seed, device):
-    """precision='bf16': the matrix products round to bfloat16 (8 significant bits: ~0.4%
-    per product, more where a sum cancels), except the critics' float32 output layer; the
-    master weights, gradients and Adam state stay float32. Against the same float64 reference, at bf16 tolerance (observed values
+def test_bf16_stays_close_and_keeps_float32_state(sp, cfg, seed, device, monkeypatch):
+    """precision='bf16': the matrix products read bfloat16 operands (8 significant bits:
+    u = 2^-8 = 0.4% per rounding, more where a sum cancels or a ReLU mask flips), except
+    the critics' float32 output layer; the master weights, gradients and Adam state stay
+    float32 (derived bounds on Q and the action: ``test_td3_bf16.py``). Against the same float64 reference, at bf16 tolerance (observed values
     in brackets, seeds 5-8, both sizes): losses within 1% [0.15%]; all critic (actor)
     gradients together within 10% relative norm [7%]; the Adam step of all weights
     together within 35% [25%: Adam's first steps are ~lr * sign(g), and the sign of the
@@ -127,6 +128,7 @@ def test_bf16_autocast_stays_close_and_keeps_float32_state(sp, cfg, seed, device
     weight further than 2 lr from the reference's (a flipped step). Then 50 more
     updates: every state tensor is float32 and finite. (On CUDA the bounds are the
     CPU's: both accumulate bf16 products in float32.)"""
+    monkeypatch.setenv("TERL_BF16_ANY_CPU", "1")  # the numerics, on any CPU
     cfg = on(replace(cfg, precision="bf16"), device)
     lrn = sp.learner(cfg, seed)
     for j in range(2):
@@ -161,10 +163,11 @@ def test_bf16_autocast_stays_close_and_keeps_float32_state(sp, cfg, seed, device
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_bf16_keeps_q_and_the_td_error_in_float32(device):
+def test_bf16_keeps_q_and_the_td_error_in_float32(device, monkeypatch):
     """Large returns: Q near 1000 (a bfloat16 Q would be a multiple of 4 there) while the
     TD error is O(1). The critics' output layer runs in float32, so the loss (the mean
     squared TD error) still matches the float64 reference to 1%."""
+    monkeypatch.setenv("TERL_BF16_ANY_CPU", "1")
     cfg = on(replace(CFG, precision="bf16"), device)
     lrn = SMALL.learner(cfg, 9)
     with torch.no_grad():
@@ -186,5 +189,6 @@ def test_precision_is_validated():
     with pytest.raises(ConfigError, match="td3.precision"):
         run_config({"td3": {"precision": "fp16"}})
     assert run_config({"td3": {"precision": "bf16"}}).td3.precision == "bf16"
+    assert run_config({"td3": {"precision": "auto"}}).td3.precision == "auto"
     with pytest.raises(ValueError, match="precision"):
         SMALL.learner(replace(CFG, precision="float16"), 0)
