@@ -2,8 +2,8 @@
 
 Evaluates a run's trained policy (``policy.pt``, or ``policy_best.pt`` with ``--best``)
 noise-free on the run's environment and prints each episode's return and the mean; with
-``--video FILE`` it also writes episode 1 as an MP4 (needs imageio's ffmpeg plugin:
-``pip install imageio-ffmpeg``; without it a GIF is written instead) or a GIF, rendered
+``--video FILE`` it also writes episode 1 as an MP4 (through imageio's ffmpeg plugin,
+``imageio-ffmpeg``, installed with terl_ray; without it a GIF is written instead) or a GIF, rendered
 headless:
 
 - MuJoCo tasks render through EGL (GPU or Mesa) and else OSMesa (software):
