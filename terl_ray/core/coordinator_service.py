@@ -17,6 +17,11 @@ from terl_ray.core.envs import check_env
 from terl_ray.core.generations import make_driver
 
 
+def precisions_of(infos: list[dict]) -> str:
+    """The precision the run's learners ran, e.g. 'float32', or 'bf16+float32' if they differ."""
+    return "+".join(sorted({i.get("precision", "float32") for i in infos}))
+
+
 class CoordinatorService:
     """A run as its driver sees it: the coordinator, its event log, its checkpoints and
     its policy files, behind a few coarse calls (:meth:`run_iteration`, :meth:`checkpoint`,
@@ -99,7 +104,8 @@ class CoordinatorService:
         infos = self.pop.gather([self.pop.submit(i, "info") for i in range(self.pop.n)])
         # In one process there is no Ray share to measure, and one process holds it all.
         return {"active_s": round(self.coord.timing["active_s"], 3), "stage2_threads": getattr(self.coord, "b_threads", None),
-                "peak_rss_mib": {"process": peak_rss_mib()}, "individuals": infos, "restores": 0}
+                "precision": precisions_of(infos), "peak_rss_mib": {"process": peak_rss_mib()}, "individuals": infos,
+                "restores": 0}
 
     def close_log(self) -> None:
         """Sync and close ``events.jsonl`` (the driver reads it next)."""

@@ -479,6 +479,9 @@ class Individual:
             "losses": dict(self.learner.last_losses),
             "timing": dict(self.timing),
             "torch_threads": torch.get_num_threads(),
+            # td3.precision as this learner resolved it ('auto' decides per machine);
+            # ERL-Re2's learner has no bf16 path.
+            "precision": getattr(self.learner, "precision", "float32"),
             "peak_rss_mib": peak_rss_mib(),
         }
 

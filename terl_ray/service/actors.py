@@ -23,7 +23,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from terl_ray.service.buffer_actor import BufferActor
 from terl_ray.core.config import RunConfig
-from terl_ray.core.coordinator_service import CoordinatorService
+from terl_ray.core.coordinator_service import CoordinatorService, precisions_of
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError
 from terl_ray.core.individual import Individual
@@ -387,7 +387,8 @@ class CoordinatorActor(CoordinatorService):
         rss = {"coordinator": peak_rss_mib(), "buffer": buffer_rss,
                "individuals": [i["peak_rss_mib"] for i in infos]}
         return perf_breakdown(self.coord.timing, infos) | {
-            "stage2_threads": getattr(self.coord, "b_threads", None), "peak_rss_mib": rss,
+            "stage2_threads": getattr(self.coord, "b_threads", None), "precision": precisions_of(infos),
+            "peak_rss_mib": rss,
             "individuals": infos, "restores": self.pop.num_restores}
 
     def individual_pids(self) -> list[int]:
