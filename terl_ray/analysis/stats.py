@@ -1,0 +1,431 @@
+"""The report's statistics: interquartile means, stratified-bootstrap intervals, probability
+of improvement, performance profiles (Agarwal et al., "Deep Reinforcement Learning at the
+Edge of the Statistical Precipice", NeurIPS 2021, through its library ``rliable``), and the
+seeds a two-sample t-test would need. No Ray here.
+
+Everything takes a *score frame*: one row per run with columns ``env``, ``variant``,
+``seed``, ``score`` (its final return, or its late-training average) and ``total_steps``
+(its budget); :mod:`terl_ray.analysis.report` makes them.
+
+Conventions (the report states them too):
+
+- **normalised scores**: per task, ``(score - random) / (reference - random)``, with the
+  random-policy score and a published TD3 score at the same budget (:data:`ANCHORS`); a task
+  without both anchors at the run's budget keeps its raw score, and the aggregate over tasks
+  takes only the normalised ones;
+- **IQM** is ``rliable.metrics.aggregate_iqm``, i.e. ``scipy.stats.trim_mean(x, 0.25)`` over
+  all runs (and tasks): it drops ``floor(0.25 n)`` scores at each end, never a fraction of
+  one, so with 3 runs of one task it is their plain mean, and with 9 (3 tasks x 3 runs) the
+  mean of the middle 5;
+- **intervals**: rliable's stratified bootstrap (runs resampled within each task), percentile
+  method, 95%, :data:`BOOTSTRAP_REPS` replications, the global numpy generator seeded with
+  :data:`BOOTSTRAP_SEED` before every estimate (rliable 1.2 draws its resamples from
+  ``np.random``, not from the ``random_state`` it is given) and restored afterwards;
+- **probability of improvement** P(X > Y) is ``rliable.metrics.probability_of_improvement``:
+  per task the Mann-Whitney U of X's runs against Y's over ``n_x n_y`` (a tie counts 1/2),
+  averaged over tasks; it needs no normalisation, so its aggregate takes every task where
+  both were run;
+- **power**: the smallest n per arm at which a two-sided two-sample t-test (equal n, pooled
+  variance) at alpha 0.05 has power 0.8 against the paper's 1M-step margin, with sigma the
+  pooled sample std (ddof 1) of the two arms; the power is exact, from the noncentral t
+  distribution (``scipy.stats.nct``), not the normal approximation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
+import pandas as pd
+
+#: Bootstrap replications of every interval (rliable's default is 50,000 for an IQM and
+#: 2,000 for a performance profile; 2,000 keeps the whole report within seconds, and moves
+#: a 95% interval's ends by about 1% of its width from one seed to another).
+BOOTSTRAP_REPS = 2000
+
+#: The seed of every bootstrap, so a report regenerates to the same digits.
+BOOTSTRAP_SEED = 0
+
+#: Coverage of every interval.
+CI_SIZE = 0.95
+
+#: The t-test behind the power line.
+ALPHA = 0.05
+POWER = 0.8
+
+#: The paper's margins of TERL over TD3 at 1M steps (its Table 2: Hopper 3736 - 2900,
+#: HalfCheetah 12632 - 11880, Walker2d 6149 - 5386); the power line asks how many seeds per
+#: arm would detect them at the spread observed here.
+PAPER_MARGINS_1M = {"Hopper": 836.0, "HalfCheetah": 752.0, "Walker2d": 763.0}
+
+#: Random-policy scores (uniform actions from the action space) of the v5 MuJoCo tasks:
+#: mean return of 10 episodes, episode i seeded ``env.reset(seed=i)`` and
+#: ``env.action_space.seed(i)``, measured 2026-12-18 with gymnasium 1.2.2 and mujoco 4.0.1 by
+#: ``python -m terl_ray.analysis.stats --measure-random Hopper-v5 HalfCheetah-v5 Walker2d-v5``
+#: (:func:`random_policy_score`; it printed 17.0, -278.4, 4.3, the same on a second run).
+RANDOM_SCORES = {"Hopper": 17.0, "HalfCheetah": -278.4, "Walker2d": 4.3}
+
+#: Published TD3 (Fujimoto et al. 2018, the sfujim/TD3 ``learning_curves``, 10 seeds, gym
+#: v1 tasks) at 300,000 steps, as docs/reproduction.md quotes it: budget -> task -> mean.
+PUBLISHED_TD3 = {300_000: {"Hopper": 2410.0, "HalfCheetah": 7697.0, "Walker2d": 3335.0}}
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """The two scores that map a task's returns to 0 (random) and 1 (reference)."""
+
+    random: float
+    reference: float
+    source: str
+
+    def normalise(self, x):
+        return (np.asarray(x, dtype=float) - self.random) / (self.reference - self.random)
+
+
+def env_base(env: str) -> str:
+    """'Hopper-v5' -> 'Hopper'."""
+    return env.split("-v")[0] if "-v" in env else env
+
+
+def anchor(env: str, budget: float | None) -> Anchor | None:
+    """The normalisation of ``env`` at ``budget`` steps, or None (keep raw scores): both a
+    random-policy score and a published TD3 score at that budget are needed."""
+    base = env_base(env)
+    if budget is None or not np.isfinite(budget):
+        return None
+    ref = PUBLISHED_TD3.get(int(round(budget)), {}).get(base)
+    rnd = RANDOM_SCORES.get(base)
+    if ref is None or rnd is None or not np.isfinite(rnd):
+        return None
+    return Anchor(rnd, ref, f"random policy = 0 ({rnd:.1f}), published TD3 at {int(budget):,} steps = 1 ({ref:g})")
+
+
+# --------------------------------------------------------------------------- rliable calls
+
+
+@contextlib.contextmanager
+def seeded(seed: int = BOOTSTRAP_SEED) -> Iterator[None]:
+    """Seed numpy's global generator (rliable 1.2 resamples from it) for the block, then put
+    back the state it had."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def _arch_on_pandas3() -> None:
+    """Let arch 7 import under pandas 3.
+
+    rliable 1.2 needs arch < 8 (it hands arch ``random_state``, which arch 8 no longer
+    takes), and arch 7 decorates its classes at import time with pandas' private
+    ``pandas.util._decorators.deprecate_kwarg(old, new)``, which pandas 3 changed to
+    ``deprecate_kwarg(klass, old, new)``: without help, ``import rliable.library`` fails
+    with "deprecate_kwarg() missing 1 required positional argument". This wraps it so that
+    the old call form gets ``FutureWarning`` as its ``klass`` (what pandas 2 used); calls in
+    the new form pass through unchanged. Nothing is done under pandas 2 or once applied.
+    """
+    import inspect
+
+    try:
+        from pandas.util import _decorators as dec
+    except ImportError:  # pragma: no cover - a pandas without the module: nothing to adapt
+        return
+    orig = getattr(dec, "deprecate_kwarg", None)
+    if orig is None or getattr(orig, "_terl_old_form", False):
+        return
+    try:
+        first = next(iter(inspect.signature(orig).parameters))
+    except (TypeError, ValueError, StopIteration):  # pragma: no cover
+        return
+    if first != "klass":
+        return
+
+    def deprecate_kwarg(*args, **kwargs):
+        if args and isinstance(args[0], str):
+            args = (FutureWarning, *args)
+        return orig(*args, **kwargs)
+
+    deprecate_kwarg._terl_old_form = True
+    dec.deprecate_kwarg = deprecate_kwarg
+
+
+def _rliable():
+    _arch_on_pandas3()
+    try:
+        from rliable import library, metrics
+    except ImportError as exc:  # pragma: no cover - a dependency of the project
+        raise ImportError("the report's statistics need rliable: pip install rliable "
+                          "(scripts/install.sh installs it)") from exc
+    return library, metrics
+
+
+def iqm(scores: np.ndarray) -> float:
+    """rliable's IQM of a (runs x tasks) matrix (or a vector of runs)."""
+    _, metrics = _rliable()
+    return float(metrics.aggregate_iqm(np.asarray(scores, dtype=float)))
+
+
+def iqm_ci(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+           size: float = CI_SIZE) -> tuple[float, float, float]:
+    """(IQM, lower, upper) of a (runs x tasks) matrix: rliable's stratified bootstrap."""
+    library, metrics = _rliable()
+    m = _matrix(scores)
+    with seeded(seed):
+        point, ci = library.get_interval_estimates(
+            {"x": m}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
+            confidence_interval_size=size)
+    return float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
+
+
+def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+                   size: float = CI_SIZE) -> tuple[float, float, float]:
+    """(P(X > Y), lower, upper) of two (runs x tasks) matrices with the same tasks: rliable's
+    probability of improvement and its stratified independent bootstrap."""
+    library, metrics = _rliable()
+    mx, my = _matrix(x), _matrix(y)
+    if mx.shape[1] != my.shape[1]:
+        raise ValueError(f"P(X > Y) needs the same tasks for both: {mx.shape[1]} and {my.shape[1]} columns")
+    with seeded(seed):
+        point, ci = library.get_interval_estimates(
+            {"x,y": (mx, my)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps,
+            confidence_interval_size=size)
+    return float(point["x,y"][0]), float(ci["x,y"][0, 0]), float(ci["x,y"][1, 0])
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTSTRAP_REPS,
+                        seed: int = BOOTSTRAP_SEED) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(fraction of runs with score > tau, lower, upper) at each tau: rliable's score
+    distribution over all runs and tasks, with its stratified-bootstrap band."""
+    library, _ = _rliable()
+    with seeded(seed):
+        point, ci = library.create_performance_profile({"x": _matrix(scores)}, np.asarray(taus, float), reps=reps)
+    return np.asarray(point["x"]), np.asarray(ci["x"][0]), np.asarray(ci["x"][1])
+
+
+def _matrix(scores) -> np.ndarray:
+    m = np.asarray(scores, dtype=float)
+    if m.ndim == 1:
+        m = m[:, None]
+    if m.ndim != 2 or m.shape[0] == 0 or m.shape[1] == 0:
+        raise ValueError(f"scores must be a non-empty (runs x tasks) matrix, got shape {m.shape}")
+    if not np.isfinite(m).all():
+        raise ValueError("scores hold NaN or inf: every run needs a finite score")
+    return m
+
+
+# --------------------------------------------------------------------------- power
+
+
+def t_test_power(d: float, n: int, alpha: float = ALPHA) -> float:
+    """Power of the two-sided two-sample t-test (n per arm, pooled variance) at effect size
+    d = margin / sigma: exact, from the noncentral t distribution."""
+    from scipy import stats
+
+    if n < 2:
+        return float("nan")
+    df = 2 * n - 2
+    nc = abs(d) * math.sqrt(n / 2.0)
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
+
+
+def seeds_needed(d: float, alpha: float = ALPHA, power: float = POWER, n_max: int = 100_000) -> int | None:
+    """The smallest n per arm (>= 2) with :func:`t_test_power` >= ``power``; None for d = 0 or
+    when even ``n_max`` is not enough."""
+    if not np.isfinite(d) or d == 0:
+        return None
+    lo, hi = 2, 2
+    while t_test_power(d, hi, alpha) < power:
+        lo, hi = hi, hi * 2
+        if hi > n_max:
+            return None
+    while lo < hi:  # the power grows with n: bisect for the first n that reaches it
+        mid = (lo + hi) // 2
+        if t_test_power(d, mid, alpha) >= power:
+            hi = mid
+        else:
+            lo = mid + 1
+    return int(hi)
+
+
+def pooled_sd(a: Sequence[float], b: Sequence[float]) -> float:
+    """The pooled sample std of two groups: sqrt(((na-1) sa^2 + (nb-1) sb^2) / (na+nb-2))."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    dof = len(a) + len(b) - 2
+    if len(a) < 2 or len(b) < 2:
+        return float("nan")
+    return float(math.sqrt(((len(a) - 1) * a.var(ddof=1) + (len(b) - 1) * b.var(ddof=1)) / dof))
+
+
+# --------------------------------------------------------------------------- tables
+
+
+#: The name of the aggregate over tasks in the tables.
+ALL_TASKS = "all tasks"
+
+STAT_COLUMNS = ["statistic", "task", "variant", "normalised", "n_runs", "iqm", "ci_low", "ci_high",
+                "mean", "short_runs", "anchor"]
+POI_COLUMNS = ["statistic", "task", "x", "y", "n_tasks", "n_x", "n_y", "p", "ci_low", "ci_high"]
+POWER_COLUMNS = ["statistic", "task", "x", "y", "n_x", "n_y", "sd_x", "sd_y", "pooled_sd", "margin",
+                 "effect_size", "power_now", "seeds_per_arm"]
+
+
+def normalised_frame(scores: pd.DataFrame) -> pd.DataFrame:
+    """The score frame with ``norm`` (the normalised score, or the raw one where the task has
+    no anchor), ``normalised`` (bool) and ``anchor`` (its description, '' for raw)."""
+    out = scores.copy()
+    norm, flag, desc = [], [], []
+    for _, r in out.iterrows():
+        a = anchor(r["env"], r.get("total_steps"))
+        norm.append(float(a.normalise(r["score"])) if a else float(r["score"]))
+        flag.append(a is not None)
+        desc.append(a.source if a else "")
+    return out.assign(norm=norm, normalised=flag, anchor=desc)
+
+
+def task_matrix(frame: pd.DataFrame, variant: str, tasks: Sequence[str], column: str = "norm") -> np.ndarray | None:
+    """(runs x tasks) matrix of ``variant``'s ``column`` over ``tasks``, runs sorted by seed;
+    None unless the variant has the same number of runs on every task."""
+    cols = []
+    for t in tasks:
+        g = frame[(frame["env"] == t) & (frame["variant"] == variant)].sort_values(["seed", "run_dir"] if "run_dir" in frame else ["seed"])
+        cols.append(g[column].to_numpy(float))
+    if not cols or len({len(c) for c in cols}) != 1 or len(cols[0]) == 0:
+        return None
+    return np.stack(cols, axis=1)
+
+
+def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: Sequence[str],
+              reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> tuple[pd.DataFrame, list[str]]:
+    """IQM and its interval per statistic ('final', 'late'), task and variant, then over the
+    normalised tasks (:data:`ALL_TASKS`) for every variant run on all of them. ``frames``:
+    statistic -> score frame (with ``short`` per run). Returns (table, notes)."""
+    rows, notes = [], []
+    for stat, raw in frames.items():
+        fr = normalised_frame(raw)
+        for task in tasks:
+            for v in variants:
+                g = fr[(fr["env"] == task) & (fr["variant"] == v)]
+                if g.empty:
+                    continue
+                point, lo, hi = iqm_ci(g["norm"].to_numpy(float), reps, seed)
+                rows.append({"statistic": stat, "task": task, "variant": v, "normalised": bool(g["normalised"].all()),
+                             "n_runs": len(g), "iqm": point, "ci_low": lo, "ci_high": hi,
+                             "mean": float(g["norm"].mean()), "short_runs": int(g["short"].sum()),
+                             "anchor": g["anchor"].iloc[0]})
+        normed = [t for t in tasks if fr[fr["env"] == t]["normalised"].all() and not fr[fr["env"] == t].empty]
+        if len(normed) < 2:
+            continue
+        for v in variants:
+            m = task_matrix(fr, v, normed)
+            if m is None:
+                if not fr[fr["variant"] == v].empty and stat == next(iter(frames)):
+                    notes.append(f"{v}: not in the aggregate (it needs the same number of runs on every "
+                                 f"normalised task: {', '.join(normed)})")
+                continue
+            point, lo, hi = iqm_ci(m, reps, seed)
+            sub = fr[(fr["variant"] == v) & fr["env"].isin(normed)]
+            rows.append({"statistic": stat, "task": ALL_TASKS, "variant": v, "normalised": True, "n_runs": m.size,
+                         "iqm": point, "ci_low": lo, "ci_high": hi, "mean": float(m.mean()),
+                         "short_runs": int(sub["short"].sum()), "anchor": f"over {', '.join(normed)}"})
+    return pd.DataFrame(rows, columns=STAT_COLUMNS), notes
+
+
+def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[str], tasks: Sequence[str],
+                      reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
+    """P(x > y) and its interval per statistic, task and y in ``others``, then over every task
+    where both ran with the same number of runs per task (:data:`ALL_TASKS`)."""
+    rows = []
+    for stat, fr in frames.items():
+        for y in others:
+            both = []
+            for task in tasks:
+                a = fr[(fr["env"] == task) & (fr["variant"] == x)]["score"].to_numpy(float)
+                b = fr[(fr["env"] == task) & (fr["variant"] == y)]["score"].to_numpy(float)
+                if len(a) == 0 or len(b) == 0:
+                    continue
+                both.append(task)
+                p, lo, hi = improvement_ci(a, b, reps, seed)
+                rows.append({"statistic": stat, "task": task, "x": x, "y": y, "n_tasks": 1, "n_x": len(a),
+                             "n_y": len(b), "p": p, "ci_low": lo, "ci_high": hi})
+            if len(both) < 2:
+                continue
+            mx, my = task_matrix(fr, x, both, "score"), task_matrix(fr, y, both, "score")
+            if mx is None or my is None:
+                continue
+            p, lo, hi = improvement_ci(mx, my, reps, seed)
+            rows.append({"statistic": stat, "task": ALL_TASKS, "x": x, "y": y, "n_tasks": len(both),
+                         "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(rows, columns=POI_COLUMNS)
+
+
+def power_table(frames: dict[str, pd.DataFrame], tasks: Sequence[str], x: str = "terl", y: str = "td3",
+                margins: dict[str, float] | None = None) -> pd.DataFrame:
+    """Per statistic and task with a paper margin and both arms (two runs each at least): the
+    seeds per arm that would detect the margin at the observed pooled sample std."""
+    margins = PAPER_MARGINS_1M if margins is None else margins
+    rows = []
+    for stat, fr in frames.items():
+        for task in tasks:
+            m = margins.get(env_base(task))
+            a = fr[(fr["env"] == task) & (fr["variant"] == x)]["score"].to_numpy(float)
+            b = fr[(fr["env"] == task) & (fr["variant"] == y)]["score"].to_numpy(float)
+            if m is None or len(a) < 2 or len(b) < 2:
+                continue
+            sp = pooled_sd(a, b)
+            d = m / sp if sp > 0 else float("inf")
+            rows.append({"statistic": stat, "task": task, "x": x, "y": y, "n_x": len(a), "n_y": len(b),
+                         "sd_x": float(np.std(a, ddof=1)), "sd_y": float(np.std(b, ddof=1)), "pooled_sd": sp,
+                         "margin": m, "effect_size": d,
+                         "power_now": t_test_power(d, min(len(a), len(b))) if np.isfinite(d) else 1.0,
+                         "seeds_per_arm": seeds_needed(d) if np.isfinite(d) else 2})
+    return pd.DataFrame(rows, columns=POWER_COLUMNS)
+
+
+# --------------------------------------------------------------------------- random anchors
+
+
+def random_policy_score(env_id: str, episodes: int = 10) -> float:
+    """Mean return of uniform random actions over ``episodes`` episodes, episode i seeded
+    ``reset(seed=i)`` and ``action_space.seed(i)`` (how :data:`RANDOM_SCORES` was measured)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    total = []
+    try:
+        for i in range(episodes):
+            env.reset(seed=i)
+            env.action_space.seed(i)
+            ret, done = 0.0, False
+            while not done:
+                _, r, term, trunc, _ = env.step(env.action_space.sample())
+                ret += float(r)
+                done = term or trunc
+            total.append(ret)
+    finally:
+        env.close()
+    return float(np.mean(total))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m terl_ray.analysis.stats",
+                                description="Measure the random-policy anchors of the report's normalisation.")
+    p.add_argument("--measure-random", nargs="+", metavar="ENV", required=True)
+    p.add_argument("--episodes", type=int, default=10)
+    args = p.parse_args(argv)
+    for env_id in args.measure_random:
+        print(f"{env_id}: {random_policy_score(env_id, args.episodes):.1f} (mean of {args.episodes} episodes)")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
