@@ -3,12 +3,20 @@
 RUNS are run folders or experiment folders (any mix; see :mod:`terl_ray.analysis.results`). The
 report folder gets:
 
-    table2.md, table2.csv      Table 2: mean ± std over seeds of the final test return,
-                               environment × algorithm (best mean per row in bold)
+    table2.md, table2.csv      Table 2: mean ± sample std (n - 1) over seeds of the final
+                               test return, environment × algorithm (best mean per row in
+                               bold; a run that ended short of its budget, or past it, marked)
     table2_late.csv            the same with each run's mean test return over the last 10%
                                of its budget (also in report.md)
+    stats_iqm.csv              IQM of the final and of the late-average return per task and
+                               over the normalised tasks, with 95% stratified-bootstrap CIs
+                               (rliable; analysis.stats)
+    stats_improvement.csv      P(TERL > X) for every other algorithm, with its CI
+    stats_power.csv            seeds per arm to detect the paper's 1M-step margin
+    fig_interval_estimates.png the IQMs and their CIs
+    fig_performance_profiles.png  fraction of runs above each score, with CI bands
     fig3_learning_curves.png   Figure 3: test return vs environment steps, mean over seeds
-                               with a ±std band, one colour per algorithm
+                               with a ± sample std band, one colour per algorithm
     fig4_exploration_stage.png Figure 4: TERL's best individual during the exploration stage
                                (one line per seed) against TD3 over as many steps
     fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only
@@ -24,8 +32,13 @@ variants for Figure 5, ...) is left out, and report.md says why. No Ray here.
 
 Conventions (written into report.md too):
 - the final return of a run is its last test (largest t);
-- "std" is the population standard deviation over runs (numpy's default, ddof = 0), so
-  one seed gives no spread: such cells say "(1 seed)";
+- "std" is the sample standard deviation over runs (ddof = 1), and every table says so
+  with its n; one seed gives no spread: such cells say "(1 seed)";
+- a run whose last test came before its budget x (1 - BUDGET_TOLERANCE) is marked † in
+  every table, one whose last test came after budget x (1 + BUDGET_TOLERANCE) ‡;
+- ERL-Re2 tests its champion and its RL agent: they are two rows, and the better of the
+  two (what its authors report) a third, labelled as biased upward and left out of the
+  statistics (results.split_actors);
 - learning curves: each run is linearly interpolated onto a common grid of t, the union
   of the group's test steps between the latest first test and the earliest last test
   of its runs (no extrapolation), then averaged.
@@ -46,6 +59,7 @@ import pandas as pd
 from terl_ray.analysis.diagnostics import COLUMNS as DIAG_COLUMNS
 from terl_ray.analysis.diagnostics import diagnostics_table
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
+from terl_ray.analysis import stats
 from terl_ray.analysis.results import ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
@@ -101,8 +115,13 @@ _SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "gold", "navy", "tea
 
 #: Display names.
 _LABELS = {"terl": "TERL", "td3": "TD3", "ppo": "PPO", "sac": "SAC", "erl": "ERL (TD3)", "cemrl": "CEM-RL",
-           "pderl": "PDERL (TD3)", "erl-re2": "ERL-Re2",
+           "pderl": "PDERL (TD3)", "erl-re2": "ERL-Re2 (champion)",
            "exploration-only": "exploration only", "exploitation-only": "exploitation only"}
+
+#: Display names of an algorithm's second series (variant '<algorithm>/<actor>').
+_ACTOR_LABELS = {"rl": "RL agent", "best-of-two": "better of two, biased up", "champion": "champion",
+                 "mu": "mean actor"}
+_BASE_LABELS = {"erl-re2": "ERL-Re2"}
 
 FILES = {
     "table_md": "table2.md",
@@ -114,6 +133,11 @@ FILES = {
     "fig5": "fig5_ablation.png",
     "ablation_md": "table_ablation.md",
     "ablation_csv": "table_ablation.csv",
+    "iqm_csv": "stats_iqm.csv",
+    "poi_csv": "stats_improvement.csv",
+    "power_csv": "stats_power.csv",
+    "fig_intervals": "fig_interval_estimates.png",
+    "fig_profiles": "fig_performance_profiles.png",
     "diagnostics_csv": "diagnostics.csv",
     "runs_csv": "runs.csv",
     "parquet": "results.parquet",
@@ -145,14 +169,32 @@ def variant_order(variants: Sequence[str]) -> list[str]:
     SAC, anything else."""
     first = ["terl"]
     fixed_after = list(ABLATIONS) + list(EVOLUTIONARY) + ["td3", "ppo", "sac"]
-    vs = sorted(set(variants))
+    every = sorted(set(variants))
+    vs = [v for v in every if "/" not in v]
     ratios = sorted((v for v in vs if v.startswith("ratio=")), key=lambda v: float(v.split("=", 1)[1]))
     rest = [v for v in vs if v not in first + fixed_after and v not in ratios]
-    return [v for v in first if v in vs] + ratios + [v for v in fixed_after if v in vs] + rest
+    order = [v for v in first if v in vs] + ratios + [v for v in fixed_after if v in vs] + rest
+    # an algorithm's other series ('erl-re2/rl', 'erl-re2/best-of-two') follow it, the biased
+    # better-of-two last
+    subs = sorted((v for v in every if "/" in v), key=lambda v: (v.endswith("/best-of-two"), v))
+    out = []
+    for v in order:
+        out.append(v)
+        out += [w for w in subs if w.split("/", 1)[0] == v]
+    return out + [w for w in subs if w not in out]
 
 
 def label(variant: str) -> str:
+    if "/" in variant:
+        algo, actor = variant.split("/", 1)
+        return f"{_BASE_LABELS.get(algo, _LABELS.get(algo, algo.upper()))} ({_ACTOR_LABELS.get(actor, actor)})"
     return _LABELS.get(variant, f"TERL ({variant})" if variant.startswith("ratio=") else variant.upper())
+
+
+def is_biased(variant: str) -> bool:
+    """The better of two actors at each test (ERL-Re2's reported number): shown, labelled,
+    never used in the statistics or the figures."""
+    return variant.endswith("/best-of-two")
 
 
 def colours(variants: Sequence[str]) -> dict[str, str]:
@@ -180,7 +222,7 @@ def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFr
     if df.empty:
         return df.copy()
     rows = []
-    for _, g in df.sort_values(["run_dir", "t"], kind="stable").groupby("run_dir", sort=False):
+    for _, g in df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False):
         last = g.iloc[-1].copy()
         budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(last["t"])
         window = g[g["t"] >= last["t"] - fraction * budget]
@@ -190,13 +232,52 @@ def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFr
     return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
 
 
+def end_status(last_t: float, budget: float) -> str:
+    """'short' if a run's last test came before ``budget`` x (1 - BUDGET_TOLERANCE), 'over'
+    if after ``budget`` x (1 + BUDGET_TOLERANCE), '' otherwise (or without a budget)."""
+    if budget is None or not np.isfinite(budget) or budget <= 0:
+        return ""
+    if last_t < budget * (1 - BUDGET_TOLERANCE):
+        return "short"
+    if last_t > budget * (1 + BUDGET_TOLERANCE):
+        return "over"
+    return ""
+
+
+#: How a table marks a cell with runs that ended short of their budget, or past it.
+MARKS = {"short": "†", "over": "‡"}
+
+
+def run_scores(df: pd.DataFrame, late_fraction: float | None = None) -> pd.DataFrame:
+    """One row per run and variant: its final return (or, with ``late_fraction``, its
+    late-training average) as ``score``, with ``end`` (:func:`end_status`) and ``short``."""
+    fin = final_returns(df) if late_fraction is None else late_returns(df, late_fraction)
+    if fin.empty:
+        return fin.assign(score=[], end=[], short=[])
+    ends = [end_status(float(t), float(b)) for t, b in zip(fin["t"], fin["total_steps"])]
+    return fin.assign(score=fin["return_mean"].astype(float), end=ends, short=[e == "short" for e in ends])
+
+
+def late_window_sizes(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.Series:
+    """How many tests each run's late-training window holds (:func:`late_returns`)."""
+    if df.empty:
+        return pd.Series(dtype=int)
+    sizes = []
+    for _, g in df.groupby(["run_dir", "variant"], sort=False):
+        last = float(g["t"].max())
+        budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else last
+        sizes.append(int((g["t"] >= last - fraction * budget).sum()))
+    return pd.Series(sizes, dtype=int)
+
+
 def final_table(df: pd.DataFrame, variants: Sequence[str] | None = None,
                 late_fraction: float | None = None) -> pd.DataFrame:
-    """Long table of final returns: env, variant, mean, std (ddof 0), n_runs, seeds, final_t.
+    """Long table of final returns: env, variant, mean, std (sample std, ddof 1; NaN for one
+    run), n_runs, seeds, final_t, and the runs that ended short of their budget or past it.
 
     With ``late_fraction``, each run counts with :func:`late_returns` (the mean of its tests
     over that last fraction of its budget) instead of its last test."""
-    fin = final_returns(df) if late_fraction is None else late_returns(df, late_fraction)
+    fin = run_scores(df, late_fraction)
     if variants is not None:
         fin = fin[fin["variant"].isin(list(variants))]
     rows = []
@@ -207,13 +288,17 @@ def final_table(df: pd.DataFrame, variants: Sequence[str] | None = None,
             "variant": var,
             "algorithm": g["algorithm"].iloc[0],
             "mean": float(np.mean(vals)),
-            "std": float(np.std(vals)),
+            "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else float("nan"),
             "n_runs": int(len(vals)),
             "seeds": " ".join(str(s) for s in sorted(g["seed"].dropna().astype(int).unique())),
             "final_t_min": int(g["t"].min()),
             "final_t_max": int(g["t"].max()),
+            "budget": int(g["total_steps"].max()) if g["total_steps"].notna().any() else -1,
+            "short_runs": int((g["end"] == "short").sum()),
+            "over_runs": int((g["end"] == "over").sum()),
         })
-    cols = ["env", "variant", "algorithm", "mean", "std", "n_runs", "seeds", "final_t_min", "final_t_max"]
+    cols = ["env", "variant", "algorithm", "mean", "std", "n_runs", "seeds", "final_t_min", "final_t_max",
+            "budget", "short_runs", "over_runs"]
     out = pd.DataFrame(rows, columns=cols)
     if out.empty:
         return out
@@ -227,30 +312,86 @@ def _fmt(x: float) -> str:
     return f"{x:.1f}"
 
 
+def n_phrase(table: pd.DataFrame) -> str:
+    """'n = 3' when every cell has 3 runs, else 'n = 2-3 runs per cell (given in the cell
+    where it differs from 3)'."""
+    ns = sorted(set(int(n) for n in table["n_runs"])) if not table.empty else []
+    if not ns:
+        return "n = 0"
+    if len(ns) == 1:
+        return f"n = {ns[0]}"
+    return f"n = {ns[0]}-{ns[-1]} runs per cell (given in the cell where it is not {_modal_n(table)})"
+
+
+def _modal_n(table: pd.DataFrame) -> int:
+    return int(table["n_runs"].astype(int).mode().max())
+
+
+def caption(table: pd.DataFrame, what: str = "final test return") -> str:
+    """The line that names the table's statistic: 'Mean ± sample std (n − 1), n = 3, ...'."""
+    return (f"Mean ± sample std (n − 1), {n_phrase(table)}, over seeds of each run's {what}; "
+            "best mean per row in **bold**.")
+
+
+def mark(r) -> str:
+    """† / ‡ after a cell with runs that ended short of their budget / past it."""
+    return "".join(MARKS[k] for k, c in (("short", "short_runs"), ("over", "over_runs"))
+                   if int(r.get(c, 0) or 0) > 0)
+
+
+def marks_legend(table: pd.DataFrame) -> str:
+    """The footnote for the marks a table uses ('' if none)."""
+    out = []
+    if "short_runs" in table and (table["short_runs"] > 0).any():
+        out.append(f"† a run in this cell ended short of its budget (last test before "
+                   f"{1 - BUDGET_TOLERANCE:.0%} of it): not comparable with the full-budget cells")
+    if "over_runs" in table and (table["over_runs"] > 0).any():
+        out.append(f"‡ a run in this cell ran past its budget by more than {BUDGET_TOLERANCE:.0%} "
+                   "(a generation method stops at a generation's end): it had more steps than the others")
+    return "".join(f"{x}.\n" if i == len(out) - 1 else f"{x};\n" for i, x in enumerate(out))
+
+
+def cell(r, modal_n: int | None = None) -> str:
+    """'mean ± std' (sample std), '(n = k)' where k is not the table's usual n, a mark."""
+    if r["n_runs"] > 1:
+        s = f"{_fmt(r['mean'])} ± {_fmt(r['std'])}"
+        if modal_n is not None and int(r["n_runs"]) != modal_n:
+            s += f" (n = {int(r['n_runs'])})"
+    else:
+        s = f"{_fmt(r['mean'])} (1 seed)"
+    m = mark(r)
+    return f"{s} {m}" if m else s
+
+
 def markdown_table(table: pd.DataFrame) -> str:
-    """Rows = environments, columns = variants, cells 'mean ± std'; best mean per row in bold
-    (only where the row has two or more entries). A single-run cell reads 'mean (1 seed)'."""
+    """Rows = environments, columns = variants, cells 'mean ± sample std'; best mean per row
+    in bold (only where the row has two or more entries). A single-run cell reads 'mean (1
+    seed)'; a cell whose n differs from the table's usual one says its n; cells with runs
+    short of (†) or past (‡) their budget are marked, with a legend under the table."""
     if table.empty:
         return "_(no runs)_\n"
     envs = env_order(table["env"])
     vs = variant_order(table["variant"])
+    modal = _modal_n(table)
     lines = ["| environment | " + " | ".join(label(v) for v in vs) + " |",
              "|---|" + "---:|" * len(vs)]
     for env in envs:
         sub = table[table["env"] == env].set_index("variant")
-        best = sub["mean"].max() if len(sub) >= 2 else None
+        fair = sub[[not is_biased(v) for v in sub.index]]
+        best = fair["mean"].max() if len(fair) >= 2 else None
         cells = []
         for v in vs:
             if v not in sub.index:
                 cells.append("–")
                 continue
             r = sub.loc[v]
-            s = f"{_fmt(r['mean'])} ± {_fmt(r['std'])}" if r["n_runs"] > 1 else f"{_fmt(r['mean'])} (1 seed)"
-            if best is not None and r["mean"] == best:
+            s = cell(r, modal)
+            if best is not None and r["mean"] == best and not is_biased(v):
                 s = f"**{s}**"
             cells.append(s)
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    legend = marks_legend(table)
+    return "\n".join(lines) + "\n" + ("\n" + legend if legend else "")
 
 
 # --------------------------------------------------------------------------- curves
@@ -266,8 +407,10 @@ def common_grid(runs: Sequence[pd.DataFrame]) -> np.ndarray:
 
 
 def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None) -> pd.DataFrame:
-    """Mean and std (ddof 0) over runs of the test return, per env and variant, on each
-    group's :func:`common_grid`. Columns: env, variant, t, mean, std, n_runs."""
+    """Mean and sample std (ddof 1; NaN for one run) over runs of the test return, per env
+    and variant, on each group's :func:`common_grid`: every run's tests linearly
+    interpolated onto the same steps, so each point averages the runs at one step count.
+    Columns: env, variant, t, mean, std, n_runs."""
     out = []
     sub = df if variants is None else df[df["variant"].isin(list(variants))]
     for (env, var), g in sub.groupby(["env", "variant"], sort=False):
@@ -276,8 +419,9 @@ def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None) -> 
         if len(grid) == 0:
             continue
         ys = np.stack([np.interp(grid, r["t"].to_numpy(float), r["return_mean"].to_numpy(float)) for r in runs])
+        sd = ys.std(0, ddof=1) if len(runs) > 1 else np.full(len(grid), np.nan)
         out.append(pd.DataFrame({"env": env, "variant": var, "t": grid, "mean": ys.mean(0),
-                                 "std": ys.std(0), "n_runs": len(runs)}))
+                                 "std": sd, "n_runs": len(runs)}))
     cols = ["env", "variant", "t", "mean", "std", "n_runs"]
     return pd.concat(out, ignore_index=True)[cols] if out else pd.DataFrame(columns=cols)
 
@@ -340,7 +484,8 @@ def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2
             continue
         n = int(c["n_runs"].iloc[0])
         ax.plot(c["t"], c["mean"], color=cols[var], lw=1.8, label=f"{label(var)} (n={n})")
-        ax.fill_between(c["t"], c["mean"] - c["std"], c["mean"] + c["std"], color=cols[var], alpha=0.2, lw=0)
+        if n > 1:
+            ax.fill_between(c["t"], c["mean"] - c["std"], c["mean"] + c["std"], color=cols[var], alpha=0.2, lw=0)
     if stage2 is not None and not math.isnan(stage2):
         ax.axvline(stage2, color="grey", ls="--", lw=1, label="TERL stage 2 begins")
     ax.set_title(env)
@@ -352,7 +497,7 @@ def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2
 
 
 def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str):
-    """Learning curves (mean ± std over seeds) of ``variants``, one subplot per env.
+    """Learning curves (mean ± sample std over seeds) of ``variants``, one subplot per env.
     Returns (figure or None, notes)."""
     notes: list[str] = []
     curves = learning_curves(df, variants)
@@ -369,7 +514,7 @@ def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str
     single = curves.groupby(["env", "variant"])["n_runs"].first()
     for (env, var), n in single.items():
         if n == 1:
-            notes.append(f"{env}: {label(var)} has a single run, so its curve has no ±std band")
+            notes.append(f"{env}: {label(var)} has a single run, so its curve has no ± sample std band")
     return fig, notes
 
 
@@ -444,6 +589,310 @@ def figure_exploration_stage(df: pd.DataFrame):
     return fig, notes
 
 
+# --------------------------------------------------------------------------- statistics
+
+
+#: The two scores of a run that the statistics read (both in Table 2 too).
+STATISTICS = {"final": "final return", "late": "late-training average"}
+
+
+@dataclass
+class Statistics:
+    """The report's interval estimates (:mod:`terl_ray.analysis.stats`) and what they read."""
+
+    frames: dict[str, pd.DataFrame]   # 'final' / 'late' -> one row per run: env, variant, seed, score, ...
+    tasks: list[str]
+    variants: list[str]
+    iqm: pd.DataFrame
+    improvement: pd.DataFrame
+    power: pd.DataFrame
+    reps: int
+    seed: int
+    notes: list[str] = field(default_factory=list)
+
+
+def stat_variants(variants: Sequence[str]) -> list[str]:
+    """What the statistics compare: the compared algorithms less the biased better-of-two."""
+    return [v for v in main_variants(variants) if not is_biased(v)]
+
+
+def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED) -> Statistics:
+    """IQMs with CIs, P(TERL > X) with CIs and the power lines, for the final return and the
+    late-training average of every compared variant (:func:`stat_variants`)."""
+    variants = stat_variants(df["variant"])
+    frames = {"final": run_scores(df), "late": run_scores(df, LATE_FRACTION)}
+    frames = {k: f[f["variant"].isin(variants)].reset_index(drop=True) for k, f in frames.items()}
+    tasks = env_order(df["env"])
+    iqm, notes = stats.iqm_table(frames, variants, tasks, reps, seed)
+    if "terl" in variants:
+        poi = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps, seed)
+    else:
+        poi = pd.DataFrame(columns=stats.POI_COLUMNS)
+        notes.append("no TERL runs: no probability of improvement P(TERL > X)")
+    power = stats.power_table(frames, tasks)
+    return Statistics(frames=frames, tasks=tasks, variants=variants, iqm=iqm, improvement=poi, power=power,
+                      reps=reps, seed=seed, notes=notes)
+
+
+def _num(x: float, normalised: bool) -> str:
+    return f"{x:.2f}" if normalised else f"{x:.1f}"
+
+
+def _columns(st: Statistics) -> list[str]:
+    return [t for t in st.tasks if t in set(st.iqm["task"])] + (
+        [stats.ALL_TASKS] if (st.iqm["task"] == stats.ALL_TASKS).any() else [])
+
+
+def iqm_markdown(st: Statistics, statistic: str) -> str:
+    """Rows = variants, columns = tasks (+ all tasks), cells 'IQM [low, high]'."""
+    t = st.iqm[st.iqm["statistic"] == statistic]
+    if t.empty:
+        return "_(no runs)_\n"
+    cols = _columns(st)
+    heads = []
+    for c in cols:
+        normed = bool(t[t["task"] == c]["normalised"].all())
+        heads.append(f"{c} (normalised)" if c == stats.ALL_TASKS else f"{c} ({'normalised' if normed else 'raw'})")
+    lines = ["| algorithm | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(cols)]
+    for v in variant_order(t["variant"]):
+        cells = []
+        for c in cols:
+            r = t[(t["variant"] == v) & (t["task"] == c)]
+            if r.empty:
+                cells.append("–")
+                continue
+            r = r.iloc[0]
+            nm = bool(r["normalised"])
+            s = f"{_num(r['iqm'], nm)} [{_num(r['ci_low'], nm)}, {_num(r['ci_high'], nm)}] (n = {int(r['n_runs'])})"
+            cells.append(s + (" †" if r["short_runs"] else ""))
+        lines.append(f"| {label(v)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def improvement_markdown(st: Statistics) -> str:
+    """Rows = (statistic, Y), columns = tasks (+ all tasks), cells 'P [low, high]'."""
+    t = st.improvement
+    if t.empty:
+        return "_(no pairs)_\n"
+    cols = [c for c in st.tasks if c in set(t["task"])] + ([stats.ALL_TASKS] if (t["task"] == stats.ALL_TASKS).any() else [])
+    lines = ["| return | P(TERL > X) | " + " | ".join(cols) + " |", "|---|---|" + "---:|" * len(cols)]
+    for statistic in STATISTICS:
+        sub = t[t["statistic"] == statistic]
+        for y in variant_order(sub["y"]):
+            cells = []
+            for c in cols:
+                r = sub[(sub["y"] == y) & (sub["task"] == c)]
+                cells.append("–" if r.empty else
+                             f"{r.iloc[0]['p']:.2f} [{r.iloc[0]['ci_low']:.2f}, {r.iloc[0]['ci_high']:.2f}]")
+            lines.append(f"| {STATISTICS[statistic]} | X = {label(y)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def power_markdown(st: Statistics) -> str:
+    t = st.power
+    if t.empty:
+        return ""
+    lines = ["| task | return | TERL: n, sample std | TD3: n, sample std | pooled sample std | paper's margin (1M) "
+             "| effect size d | power now | seeds per arm for power 0.8 |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for _, r in t.iterrows():
+        need = "–" if pd.isna(r["seeds_per_arm"]) else f"**{int(r['seeds_per_arm'])}**"
+        lines.append(f"| {r['task']} | {STATISTICS[r['statistic']]} | {int(r['n_x'])}, {r['sd_x']:.1f} | "
+                     f"{int(r['n_y'])}, {r['sd_y']:.1f} | {r['pooled_sd']:.1f} | {r['margin']:g} | "
+                     f"{r['effect_size']:.2f} | {r['power_now']:.2f} | {need} |")
+    return "\n".join(lines) + "\n"
+
+
+def normalisation_lines(st: Statistics) -> list[str]:
+    """One line per task: how its scores are normalised, or that they are raw."""
+    out = []
+    fr = st.frames["final"]
+    for task in st.tasks:
+        g = fr[fr["env"] == task]
+        if g.empty:
+            continue
+        budget = g["total_steps"].max()
+        a = stats.anchor(task, budget)
+        if a is None:
+            out.append(f"{task}: **raw scores** (no random-policy and published-TD3 anchors at "
+                       f"{'?' if pd.isna(budget) else f'{int(budget):,}'} steps)")
+        else:
+            out.append(f"{task}: (score - random) / (TD3 - random), {a.source}")
+    return out
+
+
+def figure_intervals(st: Statistics):
+    """The IQMs and their 95% CIs: one panel per statistic and task (+ all tasks)."""
+    if st.iqm.empty:
+        return None
+    cols = _columns(st)
+    colour = colours(st.variants)
+    fig = new_figure(3.6 * len(cols) + 1.5, 1.2 + 0.45 * len(st.variants) * len(STATISTICS))
+    axes = fig.subplots(len(STATISTICS), len(cols), squeeze=False)
+    for i, statistic in enumerate(STATISTICS):
+        t = st.iqm[st.iqm["statistic"] == statistic]
+        for j, c in enumerate(cols):
+            ax = axes[i][j]
+            vs = [v for v in variant_order(t["variant"]) if not t[(t["variant"] == v) & (t["task"] == c)].empty]
+            for k, v in enumerate(vs):
+                r = t[(t["variant"] == v) & (t["task"] == c)].iloc[0]
+                ax.plot([r["ci_low"], r["ci_high"]], [k, k], color=colour.get(v, "black"), lw=6, alpha=0.5,
+                        solid_capstyle="butt")
+                ax.plot([r["iqm"]], [k], marker="|", ms=14, color="black")
+            ax.set_yticks(range(len(vs)))
+            ax.set_yticklabels([label(v) for v in vs] if j == 0 else [""] * len(vs), fontsize=8)
+            ax.set_ylim(-0.6, len(vs) - 0.4)
+            normed = c == stats.ALL_TASKS or bool(t[t["task"] == c]["normalised"].all())
+            ax.set_title(f"{c}: {STATISTICS[statistic]}", fontsize=9)
+            ax.set_xlabel("IQM, normalised score" if normed else "IQM, raw return", fontsize=8)
+            ax.grid(alpha=0.3, axis="x")
+    fig.suptitle(f"IQM with 95% stratified-bootstrap CIs ({st.reps:,} replications, seed {st.seed})", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+#: The performance profiles are drawn for these statistics (the interval figure has both).
+PROFILE_STATISTICS = ("final",)
+
+
+def figure_profiles(st: Statistics):
+    """Performance profiles of the final return: the fraction of runs whose score exceeds
+    tau, with 95% CI bands, per task (normalised where anchored, raw otherwise) and over all
+    normalised tasks."""
+    if st.iqm.empty:
+        return None
+    cols = _columns(st)
+    colour = colours(st.variants)
+    fig = new_figure(4.2 * len(cols), 3.4 * len(PROFILE_STATISTICS))
+    axes = fig.subplots(len(PROFILE_STATISTICS), len(cols), squeeze=False)
+    for i, statistic in enumerate(PROFILE_STATISTICS):
+        fr = stats.normalised_frame(st.frames[statistic]) if not st.frames[statistic].empty else None
+        if fr is None:
+            continue
+        agg_tasks = [t for t in st.tasks if not fr[fr["env"] == t].empty and fr[fr["env"] == t]["normalised"].all()]
+        for j, c in enumerate(cols):
+            ax = axes[i][j]
+            mats = {}
+            for v in st.variants:
+                m = (stats.task_matrix(fr, v, agg_tasks) if c == stats.ALL_TASKS
+                     else stats.task_matrix(fr, v, [c]))
+                if m is not None and (c != stats.ALL_TASKS or len(agg_tasks) >= 2):
+                    mats[v] = m
+            if not mats:
+                ax.set_visible(False)
+                continue
+            allv = np.concatenate([m.ravel() for m in mats.values()])
+            span = float(allv.max() - allv.min()) or 1.0
+            taus = np.linspace(allv.min() - 0.05 * span, allv.max() + 0.05 * span, 51)
+            for v, m in mats.items():
+                p, lo, hi = stats.performance_profile(m, taus, st.reps, st.seed)
+                ax.plot(taus, p, color=colour.get(v, "black"), lw=1.8, label=f"{label(v)} (n = {m.size})")
+                ax.fill_between(taus, lo, hi, color=colour.get(v, "black"), alpha=0.2, lw=0)
+            normed = c == stats.ALL_TASKS or bool(fr[fr["env"] == c]["normalised"].all())
+            ax.set_xlabel("normalised score τ" if normed else "raw return τ", fontsize=8)
+            ax.set_ylabel("fraction of runs with score > τ", fontsize=8)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{c}: {STATISTICS[statistic]}", fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Performance profiles with 95% stratified-bootstrap bands ({st.reps:,} replications)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str, Any]) -> str:
+    """The report's section on the statistics."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("rliable")
+    except metadata.PackageNotFoundError:  # pragma: no cover
+        version = "?"
+    out = ["## Interval estimates, probability of improvement, power\n",
+           "Following Agarwal et al. (NeurIPS 2021, \"Deep RL at the Edge of the Statistical Precipice\"), "
+           f"computed with its library rliable {version} (`terl_ray.analysis.stats`). Each run counts with "
+           f"its final return and, separately, its late-training average (its mean test over the last "
+           f"{LATE_FRACTION:.0%} of its budget), as in Table 2. Scores per task:\n"]
+    out += [f"- {line}" for line in normalisation_lines(st)]
+    out.append("")
+    out.append(f"IQM is the interquartile mean, rliable's `aggregate_iqm` = `scipy.stats.trim_mean(x, 0.25)` over "
+               "all runs (and tasks): it drops floor(n/4) scores at each end (never a fraction of one), so with "
+               "3 runs of one task it is their plain mean and with 3 tasks x 3 runs the mean of the middle 5. "
+               "Intervals are 95% stratified-bootstrap CIs (runs resampled within each task; percentile "
+               f"method; {st.reps:,} replications; numpy seeded with {st.seed} before each estimate, so the "
+               "report regenerates to the same digits). With 3 runs a per-task interval is wide and coarse: "
+               "its ends are scores of single runs or means of two. The aggregate (\"all tasks\") takes only "
+               "normalised tasks; P(TERL > X) is rank-based and needs no normalisation, so its aggregate "
+               "averages every task where both ran. Cells marked † hold a run that ended short of its budget. "
+               f"CSV: [{files['iqm_csv']}]({files['iqm_csv']}).\n")
+    for statistic, name in STATISTICS.items():
+        out.append(f"### IQM of the {name} [95% CI]\n")
+        out.append(iqm_markdown(st, statistic))
+    out.append("### Probability of improvement\n")
+    out.append("P(TERL > X): the probability that a run of TERL scores above a run of X on the same task (per "
+               "task the Mann-Whitney U over n_TERL x n_X, a tie counting 1/2; averaged over tasks for the "
+               "aggregate), with its 95% stratified-bootstrap CI (the two sets of runs resampled "
+               "independently). 0.5 is no difference; with 3 runs per arm its CI almost always spans it. "
+               f"CSV: [{files['poi_csv']}]({files['poi_csv']}).\n")
+    out.append(improvement_markdown(st))
+    if not st.power.empty:
+        out.append("### Power\n")
+        out.append("Seeds per arm a two-sided two-sample t-test (equal n, pooled variance, alpha "
+                   f"{stats.ALPHA:g}) needs for power {stats.POWER:g} against the paper's 1M-step margin of TERL "
+                   "over TD3 (its Table 2: Hopper 836, HalfCheetah 752, Walker2d 763), at the spread observed "
+                   "here (the pooled sample std of the two arms; d = margin / pooled std). Power from the "
+                   "noncentral t distribution (scipy), not the normal approximation; \"power now\" is the "
+                   "power with the runs at hand. The margins are at 1M steps, these runs at their own budget: "
+                   "the line says how many seeds such a margin would need at this spread, not that the margin "
+                   f"holds here. CSV: [{files['power_csv']}]({files['power_csv']}).\n")
+        out.append(power_markdown(st))
+    for key, title in (("fig_intervals", "Interval estimates"), ("fig_profiles", "Performance profiles")):
+        if figures.get(key) is not None:
+            out.append(f"![{title}]({files[key]})\n")
+    out.append(_notes_md(st.notes))
+    return "\n".join(out)
+
+
+def schedule_notes(runs: pd.DataFrame) -> list[str]:
+    """For ERL and PDERL: the environments where, in every run, the RL actor first entered the
+    population after the last tested champion was chosen (from the runs' event logs), so that
+    every test ran an actor made by the operators alone: such a table checks the schedule, it
+    does not compare the methods."""
+    from terl_ray.core.outputs import events_path, read_events
+
+    found: dict[tuple[str, str], list[tuple[int | None, int | None, int]]] = {}
+    for _, r in runs.iterrows():
+        if r["algorithm"] not in ("erl", "pderl") or not is_run_dir(r["run_dir"]):
+            continue
+        ev = events_path(Path(r["run_dir"]))
+        if ev is None:
+            continue
+        first_inj, last_test = None, None
+        for rec in read_events(ev):
+            if rec.get("kind") == "generation" and rec.get("injected") is not None and first_inj is None:
+                first_inj = (int(rec["generation"]), int(rec["t"]))
+            elif rec.get("kind") == "test" and rec.get("actor", "champion") == "champion":
+                last_test = int(rec.get("generation", -1))
+        if last_test is None:
+            continue
+        found.setdefault((r["env"], r["algorithm"]), []).append(
+            (None if first_inj is None else first_inj[0], None if first_inj is None else first_inj[1], last_test))
+    notes = []
+    for env in env_order([e for e, _ in found]):
+        algos = [a for a in ("erl", "pderl") if (env, a) in found]
+        blind = [a for a in algos if all(g is None or g >= last for g, _, last in found[(env, a)])]
+        if not blind:
+            continue
+        whens = sorted({(g, t) for a in blind for g, t, _ in found[(env, a)]}, key=lambda x: (x[0] is None, x))
+        when = " or ".join("never" if g is None else f"at the end of generation {g + 1} (t = {t:,})" for g, t in whens)
+        who = " and ".join(f"all {len(found[(env, a)])} {label(a)} runs" for a in blind)
+        notes.append(f"{env}: **a schedule check, not a comparison.** In {who} the RL actor first entered the "
+                     f"population {when}, after the last tested champion had been chosen, so every test of theirs "
+                     "ran an actor made by mutation and crossover alone: their numbers here say when the schedule "
+                     "first injects the RL actor, not how the methods compare.")
+    return notes
+
+
 # --------------------------------------------------------------------------- the report
 
 
@@ -459,9 +908,10 @@ class Report:
     late_md: str
     ablation: pd.DataFrame
     ablation_md: str
-    figures: dict[str, Any] = field(default_factory=dict)  # fig3/fig4/fig5 -> Figure or None
+    figures: dict[str, Any] = field(default_factory=dict)  # fig3/fig4/fig5/fig_intervals/fig_profiles -> Figure or None
     diagnostics: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=DIAG_COLUMNS))
     notes: dict[str, list[str]] = field(default_factory=dict)  # section -> notes
+    stats: Statistics | None = None
 
     def show(self, key: str):
         """An IPython display object for a notebook: ``rep.show("fig3")`` is the figure as a
@@ -470,7 +920,7 @@ class Report:
         the runs found."""
         from IPython.display import Image, Markdown
 
-        if key in ("fig3", "fig4", "fig5"):
+        if key in ("fig3", "fig4", "fig5", "fig_intervals", "fig_profiles"):
             fig = self.figures.get(key)
             if fig is not None:
                 return Image(data=png_bytes(fig))
@@ -483,7 +933,9 @@ class Report:
             return Markdown(self.ablation_md + "\n" + _notes_md(self.notes["fig5"]))
         if key == "runs":
             return Markdown(_notes_md(self.notes["runs"]) or "_no notes_")
-        raise KeyError(f"{key!r}: use fig3, fig4, fig5, table, late, ablation or runs")
+        if key == "stats" and self.stats is not None:
+            return Markdown(statistics_markdown(self.stats, FILES, {}))
+        raise KeyError(f"{key!r}: use fig3, fig4, fig5, fig_intervals, fig_profiles, table, late, ablation, stats or runs")
 
 
 def main_variants(variants: Sequence[str]) -> list[str]:
@@ -491,13 +943,17 @@ def main_variants(variants: Sequence[str]) -> list[str]:
     return [v for v in variant_order(variants) if v not in ABLATIONS]
 
 
-def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
-    """Load the runs under ``paths`` (or use ``df``) and build every table and figure."""
+def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.BOOTSTRAP_REPS,
+          seed: int = stats.BOOTSTRAP_SEED) -> Report:
+    """Load the runs under ``paths`` (or use ``df``) and build every table and figure;
+    ``reps`` and ``seed`` are the bootstrap's (:mod:`terl_ray.analysis.stats`)."""
     if df is None:
         df = load_runs(*paths)
         runs = list_runs(*paths)
     else:
         runs = df.groupby("run_dir", as_index=False).first()
+    if reps < 1:
+        raise ValueError(f"the bootstrap needs at least 1 replication, got {reps}")
     notes: dict[str, list[str]] = {"runs": [], "table": [], "fig3": [], "fig4": [], "fig5": []}
     variants = variant_order(df["variant"])
     main = main_variants(variants)
@@ -522,6 +978,21 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
     table_md = markdown_table(table)
     if table.empty:
         notes["table"].append("no runs of the compared algorithms (only ablation variants): Table 2 is empty")
+    notes["table"] += schedule_notes(runs)
+    if (df["variant"].map(is_biased)).any():
+        notes["table"].append("ERL-Re2 tests its champion and its RL agent at every test point; its authors report "
+                              "the better of the two, a max over two noisy tests, biased upward. Both are shown as "
+                              "their own rows; the better of two only as the row so labelled, never in bold and "
+                              "never in the statistics")
+    fin_runs = run_scores(df[df["variant"].isin(main)])
+    off = fin_runs[fin_runs["end"] != ""].drop_duplicates("run_dir")
+    for (env, algo, end), g in off.groupby(["env", "algorithm", "end"], sort=False):
+        what = "short of" if end == "short" else "past"
+        seeds = ", ".join(str(x) for x in sorted(g["seed"].dropna().astype(int)))
+        ts = ", ".join(f"{int(t):,}" for t in sorted(set(g["t"])))
+        notes["table"].append(f"{env}: {label(algo)} seed(s) {seeds} ended {what} the budget of "
+                              f"{int(g['total_steps'].max()):,} steps (last test at t = {ts}): "
+                              f"{MARKS[end]} in every table")
     for _, r in table.iterrows():
         if r["n_runs"] == 1:
             notes["table"].append(f"{r['env']}: {label(r['variant'])} has a single seed: no std")
@@ -538,9 +1009,20 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
                                   "steps): their final returns are not directly comparable")
     late = final_table(df, main, late_fraction=LATE_FRACTION)
     late_md = markdown_table(late)
+    windows = late_window_sizes(df[df["variant"].isin(main)])
+    if len(windows) and (windows == 1).all():
+        late_md += (f"\nEvery run has a single test in its last {LATE_FRACTION:.0%}: here the late-training "
+                    "average is the final return.\n")
+    # ----- statistics
+    st = statistics(df, reps, seed)
+    fig_int, fig_prof = figure_intervals(st), figure_profiles(st)
     # ----- Figure 3
-    fig3, n3 = figure_learning_curves(df, main, "Learning curves (mean ± std over seeds)") if main else (None, [
-        "no runs of the compared algorithms"])
+    curve_vs = [v for v in main if not is_biased(v)]
+    fig3, n3 = figure_learning_curves(df, curve_vs, "Learning curves (mean ± sample std over seeds)") if main else (
+        None, ["no runs of the compared algorithms"])
+    if (fin_runs["end"] == "short").any():
+        n3.append("a group's curve ends at its earliest last test, so a run that ended short of its budget "
+                  "cuts its group's curve there")
     notes["fig3"] += n3
     # ----- Figure 4
     fig4, n4 = figure_exploration_stage(df)
@@ -562,7 +1044,7 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
                                  "`--ratio 0.0` (exploitation only) beside the default-ratio TERL runs")
     else:
         fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], terl_variants,
-                                          "Ablation: TERL vs its single-stage variants (mean ± std over seeds)")
+                                          "Ablation: TERL vs its single-stage variants (mean ± sample std over seeds)")
         notes["fig5"] += n5
         for env in env_order(df["env"]):
             have = set(df[df["env"] == env]["variant"])
@@ -577,18 +1059,26 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None) -> Report:
     diagnostics = diagnostics_table(*have_logs) if have_logs else pd.DataFrame(columns=DIAG_COLUMNS)
     return Report(df=df, runs=runs, table=table, table_md=table_md, late=late, late_md=late_md,
                   ablation=ablation, ablation_md=ablation_md,
-                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5}, notes=notes, diagnostics=diagnostics)
+                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_intervals": fig_int, "fig_profiles": fig_prof},
+                  notes=notes, diagnostics=diagnostics, stats=st)
 
 
 def _notes_md(notes: list[str]) -> str:
     return "".join(f"> **Note:** {n}\n>\n" for n in notes).rstrip(">\n") + "\n\n" if notes else ""
 
 
+#: The paper's own names of its columns (its ERL-Re2 is the better of champion and RL agent).
+_PAPER_LABELS = {"erl-re2": "ERL-Re2 (better of two)"}
+
+#: What the paper's "±" is, as far as it says.
+PAPER_PM = "the paper's ± is its std over its 5 seeds, as printed (it does not say n or n − 1)"
+
+
 def _paper_md(envs: Sequence[str]) -> str:
     rows = [e for e in envs if env_base(e) in PAPER_TABLE2]
     if not rows:
         return ""
-    lines = ["| environment | " + " | ".join(f"{label(a)} (paper)" for a in PAPER_COLUMNS) + " |",
+    lines = ["| environment | " + " | ".join(f"{_PAPER_LABELS.get(a, label(a))} (paper)" for a in PAPER_COLUMNS) + " |",
              "|---|" + "---:|" * len(PAPER_COLUMNS)]
     for e in rows:
         p = PAPER_TABLE2[env_base(e)]
@@ -599,10 +1089,14 @@ def _paper_md(envs: Sequence[str]) -> str:
 def paper_layout_md(table: pd.DataFrame) -> str:
     """The paper's Table 2 layout filled from runs: one row per environment with runs, the
     paper's six columns in its order (TERL, ERL, PDERL, ERL-Re2, TD3, PPO), each cell our
-    'mean ± std' (or '–' without runs) beside the paper's number for that cell."""
+    'mean ± sample std' (or '–' without runs; ERL-Re2: its champion) beside the paper's
+    number for that cell, under a line that names both statistics."""
     if table.empty:
         return "_(no runs)_\n"
-    lines = ["| environment | " + " | ".join(label(a) for a in PAPER_COLUMNS) + " |",
+    modal = _modal_n(table)
+    lines = [f"Ours: mean ± sample std (n − 1), {n_phrase(table)}, of the final test return (ERL-Re2: its "
+             f"champion; the paper reports the better of champion and RL agent); {PAPER_PM}.", "",
+             "| environment | " + " | ".join(label(a) for a in PAPER_COLUMNS) + " |",
              "|---|" + "---:|" * len(PAPER_COLUMNS)]
     for env in env_order(table["env"]):
         sub = table[table["env"] == env].set_index("variant")
@@ -610,13 +1104,18 @@ def paper_layout_md(table: pd.DataFrame) -> str:
         cells = []
         for a in PAPER_COLUMNS:
             if a in sub.index:
-                r = sub.loc[a]
-                ours = f"{_fmt(r['mean'])} ± {_fmt(r['std'])}" if r["n_runs"] > 1 else f"{_fmt(r['mean'])} (1 seed)"
+                ours = cell(sub.loc[a], modal)
             else:
                 ours = "–"
             cells.append(f"{ours} (paper {paper[a][0]:g} ± {paper[a][1]:g})" if a in paper else ours)
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    legend = marks_legend(table[table["variant"].isin(PAPER_COLUMNS)])
+    return "\n".join(lines) + "\n" + ("\n" + legend if legend else "")
+
+
+def table_file_md(table_md: str, table: pd.DataFrame, notes: Sequence[str], what: str = "final test return") -> str:
+    """table2.md: the caption naming the statistic, the table, and the table's notes."""
+    return caption(table, what) + "\n\n" + table_md + ("\n" + _notes_md(list(notes)) if notes else "")
 
 
 def render_markdown(rep: Report, files: dict[str, str]) -> str:
@@ -638,40 +1137,45 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
     out.append("")
     out.append(_notes_md(rep.notes["runs"]))
     out.append("## Table 2: final performance\n")
-    out.append("Mean ± std over seeds of each run's final test return (its last test; every test is the mean "
-               "of the test episodes of the individual with the highest historical fitness). "
-               "Std is the population std over runs (ddof 0). Best mean per row in **bold**. "
+    out.append(caption(rep.table) + " The final test return is a run's last test; every test is the mean "
+               "of the test episodes of the individual with the highest historical fitness (ERL, PDERL, ERL-Re2: "
+               "the champion; CEM-RL: the mean actor; ERL-Re2's RL agent in its own row). "
                f"CSV: [{files['table_csv']}]({files['table_csv']}).\n")
     out.append(rep.table_md)
     out.append(_notes_md(rep.notes["table"]))
     if not rep.late.empty:
         out.append("### Late-training average\n")
-        out.append(f"The same, but each run counts with the mean of its tests over the last "
-                   f"{LATE_FRACTION:.0%} of its budget (t from its last test's minus {LATE_FRACTION:g} x budget), "
-                   "so that one test's swing weighs less. "
+        out.append(f"The same (mean ± sample std (n − 1), {n_phrase(rep.late)}), but each run counts with the "
+                   f"mean of its tests over the last {LATE_FRACTION:.0%} of its budget (t from its last test's "
+                   f"minus {LATE_FRACTION:g} x budget), so that one test's swing weighs less. "
                    f"CSV: [{files['late_csv']}]({files['late_csv']}).\n")
         out.append(rep.late_md)
     out.append("### In the paper's layout\n")
     out.append("The paper's columns in its order, each cell our result beside the paper's (ERL and PDERL "
-               "ran on DDPG there, on TD3 here; ERL-Re2 reports the better of its champion and its RL "
-               f"agent at each test). File: [{files['paper_md']}]({files['paper_md']}).\n")
+               "ran on DDPG there, on TD3 here; the paper's ERL-Re2 is the better of its champion and its RL "
+               f"agent at each test, ours its champion). File: [{files['paper_md']}]({files['paper_md']}).\n")
     out.append(paper_layout_md(rep.table))
     paper = _paper_md(list(rep.table["env"].unique()) if not rep.table.empty else [])
     if paper:
         out.append("For reference, the paper's Table 2 (1M steps, 5 seeds, MuJoCo v2; not comparable to "
-                   "shorter budgets):\n")
+                   f"shorter budgets; {PAPER_PM}):\n")
         out.append(paper)
+    if rep.stats is not None:
+        out.append(statistics_markdown(rep.stats, files, rep.figures))
     sections = [
         ("fig3", "Figure 3: learning curves",
          "Test return against environment steps (all individuals' steps count for TERL); mean over seeds "
-         "with a ±std band, each run interpolated linearly onto a common grid of steps. The dashed line "
-         "is where TERL's exploitation stage began (median over its runs)."),
+         "with a ± sample std (n − 1) band (n in the legend), read at common steps: each run's tests are "
+         "interpolated linearly onto one grid per algorithm and task (the union of their test steps from "
+         "the latest first test to the earliest last test, never extrapolated), so every point averages "
+         "the runs at the same step count. The dashed line is where TERL's exploitation stage began "
+         "(median over its runs). ERL-Re2's better of two is not drawn."),
         ("fig4", "Figure 4: the exploration stage",
          "TERL's best individual (the one tested) during the exploration stage only (tests with t before "
          "stage 2 began), one line per seed, against single TD3 agents over the same number of steps."),
         ("fig5", "Figure 5: ablation",
          "TERL (ratio 0.25) against exploration only (ratio 1.0: stage 2 never starts) and exploitation "
-         "only (ratio 0.0: only one individual is ever trained); mean ± std over seeds."),
+         "only (ratio 0.0: only one individual is ever trained); mean ± sample std (n − 1) over seeds."),
     ]
     for key, title, text in sections:
         out.append(f"## {title}\n")
@@ -682,7 +1186,7 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
             out.append("_Not drawn: see the note below._\n")
         if key == "fig5" and not rep.ablation.empty:
             out.append("Final returns of the ablation variants "
-                       f"([{files['ablation_csv']}]({files['ablation_csv']})):\n")
+                       f"([{files['ablation_csv']}]({files['ablation_csv']})). {caption(rep.ablation)}\n")
             out.append(rep.ablation_md)
         out.append(_notes_md(rep.notes[key]))
     if not rep.diagnostics.empty:
@@ -715,12 +1219,17 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
     rep.table.to_csv(path("table_csv"), index=False)
     if not rep.late.empty:
         rep.late.to_csv(path("late_csv"), index=False)
-    path("table_md").write_text(rep.table_md, encoding="utf-8")
+    path("table_md").write_text(table_file_md(rep.table_md, rep.table, rep.notes.get("table", [])), encoding="utf-8")
     path("paper_md").write_text(paper_layout_md(rep.table), encoding="utf-8")
     if not rep.ablation.empty:
         rep.ablation.to_csv(path("ablation_csv"), index=False)
-        path("ablation_md").write_text(rep.ablation_md, encoding="utf-8")
-    for key in ("fig3", "fig4", "fig5"):
+        path("ablation_md").write_text(table_file_md(rep.ablation_md, rep.ablation, []), encoding="utf-8")
+    if rep.stats is not None and not rep.stats.iqm.empty:
+        rep.stats.iqm.to_csv(path("iqm_csv"), index=False)
+        rep.stats.improvement.to_csv(path("poi_csv"), index=False)
+        if not rep.stats.power.empty:
+            rep.stats.power.to_csv(path("power_csv"), index=False)
+    for key in ("fig3", "fig4", "fig5", "fig_intervals", "fig_profiles"):
         fig = rep.figures.get(key)
         if fig is not None:
             fig.savefig(path(key))
@@ -735,9 +1244,10 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
     return written
 
 
-def make_report(paths: Sequence[str | Path], out_dir: str | Path) -> dict[str, Path]:
+def make_report(paths: Sequence[str | Path], out_dir: str | Path, reps: int = stats.BOOTSTRAP_REPS,
+                seed: int = stats.BOOTSTRAP_SEED) -> dict[str, Path]:
     """Load, build and write; returns the files written."""
-    return write_report(build(*paths), out_dir)
+    return write_report(build(*paths, reps=reps, seed=seed), out_dir)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -747,9 +1257,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("runs", nargs="+", metavar="RUNS", help="run folders or folders of runs (searched recursively)")
     p.add_argument("--out", default="report", help="report folder (default ./report); files in it are replaced")
+    p.add_argument("--bootstrap-reps", type=int, default=stats.BOOTSTRAP_REPS, metavar="N",
+                   help=f"replications of every bootstrap interval (default {stats.BOOTSTRAP_REPS:,})")
+    p.add_argument("--bootstrap-seed", type=int, default=stats.BOOTSTRAP_SEED, metavar="S",
+                   help=f"seed of every bootstrap (default {stats.BOOTSTRAP_SEED})")
     args = p.parse_args(argv)
+    if args.bootstrap_reps < 1:
+        p.error(f"--bootstrap-reps must be at least 1, got {args.bootstrap_reps}")
     try:
-        written = make_report(args.runs, args.out)
+        written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed)
     except (NoRunsError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

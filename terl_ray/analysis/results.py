@@ -13,7 +13,11 @@ The tidy frame has one row per test of the tested individual:
     algorithm    config ``algo``: 'terl', 'td3', 'erl', 'cemrl', 'pderl', 'erl-re2', 'ppo', 'sac', ...
     variant      'terl' (default ratio 0.25), 'ratio=<r>' (other ratios),
                  'exploration-only' (ratio 1.0), 'exploitation-only' (ratio 0.0);
-                 the algorithm's name for every other algorithm
+                 the algorithm's name for every other algorithm. A run that tests two
+                 actors at each test point (ERL-Re2: its champion and its RL agent) is one
+                 series per actor: the champion under the algorithm's name, the other as
+                 '<algorithm>/rl', and ERL-Re2's better of the two (what its authors
+                 report, biased upward) as 'erl-re2/best-of-two' (:func:`split_actors`)
     env, seed    from ``config.yaml`` (``summary.json`` where the config lacks them)
     t            environment steps (all individuals) at the test
     stage        1 or 2, the controller's stage at the test
@@ -220,11 +224,70 @@ def load_run(run_dir: str | Path) -> pd.DataFrame:
     })
     out = out[COLUMNS].sort_values("t", kind="stable").reset_index(drop=True)
     if out["t"].duplicated().any():
-        # One record per deployed actor at a test point (ERL-Re2: its champion and its RL
-        # agent): the run reports the better of them, as the authors' code does.
-        best = out.groupby("t", sort=True)["return_mean"].idxmax().to_numpy()
-        out = out.loc[best].reset_index(drop=True)
+        out = split_actors(out, tests, Path(info["run_dir"]), info)
     return out
+
+
+#: The actor a method's score is: ERL's, PDERL's and ERL-Re2's champion, CEM-RL's mean.
+PRIMARY_ACTORS = ("champion", "mu")
+
+#: Methods whose authors report the better of their two deployed actors at each test (a max
+#: over two noisy tests, biased upward): the report shows it as its own, labelled variant.
+BEST_OF_TWO = ("erl-re2",)
+
+
+def actors_of_tests(tests: pd.DataFrame, run_dir: Path, info: dict[str, Any]) -> list[str] | None:
+    """The deployed actor ('champion', 'rl', 'mu', ...) of each row of a run's tests.csv, in
+    its order: from its ``actor`` column if it has one, else from the ``test`` records of
+    its event log (which always say ``actor``), else, for ERL-Re2, from the individual (its
+    RL agent is individual ``pop_size``, after the heads 0 .. pop_size - 1). None if none
+    of these tells."""
+    if "actor" in tests:
+        return [str(a) for a in tests["actor"]]
+    from terl_ray.core.outputs import events_path, read_events
+
+    ev_path = events_path(run_dir)
+    if ev_path is not None:
+        recs = [r for r in read_events(ev_path) if r.get("kind") == "test"]
+        if len(recs) == len(tests) and all("actor" in r for r in recs):
+            by_key: dict[tuple[int, int], list[str]] = {}
+            for r in recs:
+                by_key.setdefault((int(r["t"]), int(r.get("individual", 0))), []).append(str(r["actor"]))
+            out = []
+            for t, i in zip(tests["t"].astype(int), tests.get("individual", pd.Series([0] * len(tests))).astype(int)):
+                got = by_key.get((int(t), int(i)))
+                if not got:
+                    break
+                out.append(got.pop(0))
+            else:
+                return out
+    if info["algorithm"] == "erl-re2" and "individual" in tests and not math.isnan(info["pop_size"]):
+        return ["rl" if int(i) == int(info["pop_size"]) else "champion" for i in tests["individual"]]
+    return None
+
+
+def split_actors(out: pd.DataFrame, tests: pd.DataFrame, run_dir: Path, info: dict[str, Any]) -> pd.DataFrame:
+    """A run with several records per test point (one per deployed actor, e.g. ERL-Re2's
+    champion and RL agent) as one series per actor: the primary actor (:data:`PRIMARY_ACTORS`,
+    else the first one tested) keeps the algorithm's variant, every other actor ``a`` becomes
+    variant ``<algorithm>/<a>``, and for :data:`BEST_OF_TWO` methods the better of the two at
+    each test becomes ``<algorithm>/best-of-two`` (the authors' number, biased upward)."""
+    algo = info["algorithm"]
+    actors = actors_of_tests(tests.sort_values("t", kind="stable").reset_index(drop=True), run_dir, info)
+    if actors is None:
+        raise ValueError(f"{run_dir}: several tests at one step but no way to tell which actor each is "
+                         "(no 'actor' column in tests.csv, no event log): cannot report it")
+    out = out.assign(_actor=actors)
+    seen = list(dict.fromkeys(actors))
+    primary = next((a for a in PRIMARY_ACTORS if a in seen), seen[0])
+    parts = []
+    for a in seen:
+        part = out[out["_actor"] == a]
+        parts.append(part.assign(variant=info["variant"] if a == primary else f"{algo}/{a}"))
+    if algo in BEST_OF_TWO and len(seen) >= 2:
+        best = out.groupby("t", sort=True)["return_mean"].idxmax().to_numpy()
+        parts.append(out.loc[best].assign(variant=f"{algo}/best-of-two"))
+    return pd.concat(parts).drop(columns="_actor").reset_index(drop=True)
 
 
 # --------------------------------------------------------------------------- many runs
@@ -274,10 +337,11 @@ def load_runs(*paths: str | Path) -> pd.DataFrame:
 
 
 def final_returns(df: pd.DataFrame) -> pd.DataFrame:
-    """The last test (largest t) of each run: one row per ``run_dir``."""
+    """The last test (largest t) of each run: one row per ``run_dir`` and variant (a run
+    that tests two actors, like ERL-Re2, is one series per actor: :func:`split_actors`)."""
     if df.empty:
         return df.copy()
-    last = df.sort_values(["run_dir", "t"], kind="stable").groupby("run_dir", sort=False).tail(1)
+    last = df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False).tail(1)
     return last.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
 
 
@@ -302,6 +366,8 @@ __all__ = [
     "load_run",
     "load_runs",
     "run_info",
+    "split_actors",
+    "actors_of_tests",
     "stage2_start",
     "to_parquet",
     "variant_name",

@@ -41,10 +41,11 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 import pandas as pd
 
-#: Bootstrap replications of every interval (rliable's default is 50,000 for an IQM and
-#: 2,000 for a performance profile; 2,000 keeps the whole report within seconds, and moves
-#: a 95% interval's ends by about 1% of its width from one seed to another).
-BOOTSTRAP_REPS = 2000
+#: Bootstrap replications of every interval (rliable's defaults: 50,000 for an interval,
+#: 2,000 for a performance profile). 1,000 keeps the report at seconds per task; with 3
+#: runs per task a per-task resample takes one of only 10 distinct values, so more
+#: replications barely move its ends (``python -m terl_ray.report --bootstrap-reps N``).
+BOOTSTRAP_REPS = 1000
 
 #: The seed of every bootstrap, so a report regenerates to the same digits.
 BOOTSTRAP_SEED = 0
@@ -164,6 +165,36 @@ def _rliable():
     return library, metrics
 
 
+def order_free(func: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
+    """``func`` with its values remembered by the sorted columns of its arguments.
+
+    IQM, probability of improvement and the score distribution do not depend on the order
+    of the runs within a task, and a bootstrap of 3 runs per task draws the same multiset
+    again and again (10 distinct ones per task): rliable's own function is called once per
+    distinct resample instead of once per replication. Same numbers, a fraction of the time.
+    """
+    cache: dict[tuple, np.ndarray] = {}
+
+    def wrapped(*arrays: np.ndarray) -> np.ndarray:
+        key = tuple((a.shape, np.sort(a, axis=0).tobytes()) for a in arrays)
+        hit = cache.get(key)
+        if hit is None:
+            hit = cache[key] = func(*arrays)
+        return hit
+
+    return wrapped
+
+
+#: Results of the estimates below by their exact inputs: a seeded bootstrap of the same
+#: scores gives the same interval, so a report whose late averages equal its final returns
+#: (one test in the window) computes each once.
+_MEMO: dict[tuple, tuple[float, float, float]] = {}
+
+
+def _memo_key(kind: str, arrays: Sequence[np.ndarray], *params) -> tuple:
+    return (kind, tuple((a.shape, a.tobytes()) for a in arrays), *params)
+
+
 def iqm(scores: np.ndarray) -> float:
     """rliable's IQM of a (runs x tasks) matrix (or a vector of runs)."""
     _, metrics = _rliable()
@@ -175,11 +206,15 @@ def iqm_ci(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP
     """(IQM, lower, upper) of a (runs x tasks) matrix: rliable's stratified bootstrap."""
     library, metrics = _rliable()
     m = _matrix(scores)
+    key = _memo_key("iqm", [m], reps, seed, size)
+    if key in _MEMO:
+        return _MEMO[key]
     with seeded(seed):
         point, ci = library.get_interval_estimates(
-            {"x": m}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
+            {"x": m}, order_free(lambda x: np.array([metrics.aggregate_iqm(x)])), reps=reps,
             confidence_interval_size=size)
-    return float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
+    _MEMO[key] = float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
+    return _MEMO[key]
 
 
 def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
@@ -190,11 +225,24 @@ def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, see
     mx, my = _matrix(x), _matrix(y)
     if mx.shape[1] != my.shape[1]:
         raise ValueError(f"P(X > Y) needs the same tasks for both: {mx.shape[1]} and {my.shape[1]} columns")
+    key = _memo_key("poi", [mx, my], reps, seed, size)
+    if key in _MEMO:
+        return _MEMO[key]
+    # rliable's P(X > Y) over several tasks is the mean of its per-task values; computed as
+    # that mean of rliable's own per-task function, each remembered by its resampled column
+    # (order_free), a bootstrap replication costs no Mann-Whitney test it has seen before.
+    per_task = order_free(lambda a, b: metrics.probability_of_improvement(a, b))
+
+    def poi(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.array([np.mean([per_task(a[:, [j]], b[:, [j]]) for j in range(a.shape[1])])])
+
+    whole = metrics.probability_of_improvement(mx, my)
+    if not math.isclose(float(poi(mx, my)[0]), float(whole), rel_tol=1e-12, abs_tol=1e-12):
+        raise RuntimeError(f"P(X > Y) per task does not average to rliable's ({poi(mx, my)[0]} != {whole})")
     with seeded(seed):
-        point, ci = library.get_interval_estimates(
-            {"x,y": (mx, my)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps,
-            confidence_interval_size=size)
-    return float(point["x,y"][0]), float(ci["x,y"][0, 0]), float(ci["x,y"][1, 0])
+        point, ci = library.get_interval_estimates({"x,y": (mx, my)}, poi, reps=reps, confidence_interval_size=size)
+    _MEMO[key] = float(point["x,y"][0]), float(ci["x,y"][0, 0]), float(ci["x,y"][1, 0])
+    return _MEMO[key]
 
 
 def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTSTRAP_REPS,
@@ -202,8 +250,11 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTST
     """(fraction of runs with score > tau, lower, upper) at each tau: rliable's score
     distribution over all runs and tasks, with its stratified-bootstrap band."""
     library, _ = _rliable()
+    taus = np.asarray(taus, float)
+    profile = order_free(lambda x: library.score_distributions(x, taus))  # rliable's default profile
     with seeded(seed):
-        point, ci = library.create_performance_profile({"x": _matrix(scores)}, np.asarray(taus, float), reps=reps)
+        point, ci = library.create_performance_profile(
+            {"x": _matrix(scores)}, taus, reps=reps, custom_profile_func=lambda x, _taus: profile(x))
     return np.asarray(point["x"]), np.asarray(ci["x"][0]), np.asarray(ci["x"][1])
 
 
