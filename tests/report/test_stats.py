@@ -1,0 +1,334 @@
+"""The report's statistics against independent computations on small hand-made sets of runs.
+
+IQM by sorting and trimming by hand, the bootstrap by our own resampling loop (a tolerance,
+not the same random numbers), P(X > Y) by counting pairs, power by the normal
+approximation and by simulating t-tests. Nothing here reads a number from the code under
+test to compare it with itself. No training: runs are folders of tests.csv + config.yaml.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from terl_ray.analysis import report, stats
+from terl_ray.analysis.results import load_runs
+
+# --------------------------------------------------------------------------- by hand
+
+
+def iqm_by_hand(xs) -> float:
+    """Sort, drop floor(n/4) at each end, average the rest."""
+    xs = sorted(float(x) for x in np.ravel(xs))
+    k = len(xs) // 4
+    mid = xs[k:len(xs) - k]
+    return sum(mid) / len(mid)
+
+
+def p_by_hand(xs, ys) -> float:
+    """P(X > Y) counting every pair, a tie as 1/2."""
+    wins = sum(1.0 if x > y else 0.5 if x == y else 0.0 for x in xs for y in ys)
+    return wins / (len(xs) * len(ys))
+
+
+def bootstrap_by_hand(columns: list[np.ndarray], stat, reps: int, seed: int) -> tuple[float, float]:
+    """A stratified percentile bootstrap written here: runs resampled within each column."""
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(reps):
+        vals.append(stat([c[rng.integers(0, len(c), len(c))] for c in columns]))
+    return float(np.percentile(vals, 2.5)), float(np.percentile(vals, 97.5))
+
+
+def n_normal_approx(d: float, alpha: float = 0.05, power: float = 0.8) -> float:
+    """n per arm by the normal approximation with Guenther's t-correction."""
+    from scipy.stats import norm
+
+    za, zb = norm.ppf(1 - alpha / 2), norm.ppf(power)
+    return 2 * (za + zb) ** 2 / d ** 2 + za ** 2 / 4
+
+
+# --------------------------------------------------------------------------- IQM
+
+
+def test_trim_mean_convention_is_integer_trimming():
+    from scipy.stats import trim_mean
+
+    # floor(0.25 n) from each end, never a fraction: n = 3 and n = 5 keep everything but
+    # 0 and 1 scores at each end; n = 9 keeps the middle 5.
+    for xs in ([1.0, 2.0, 30.0], [5.0, 1.0, 2.0, 3.0, 100.0], [float(x) ** 2 for x in range(9)],
+               [3.0, -1.0, 7.0, 7.0, 2.0, 0.5, 11.0]):
+        assert trim_mean(xs, 0.25) == pytest.approx(iqm_by_hand(xs))
+        assert stats.iqm(np.array(xs)) == pytest.approx(iqm_by_hand(xs))
+    assert stats.iqm(np.array([1.0, 2.0, 30.0])) == pytest.approx(11.0)  # 3 runs: the plain mean
+    # a (runs x tasks) matrix is trimmed over all its cells together
+    m = np.array([[0.0, 10.0, 1.0], [2.0, 3.0, 4.0], [5.0, 6.0, 100.0]])
+    assert stats.iqm(m) == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0, 6.0]))
+
+
+def test_iqm_ci_matches_an_independent_bootstrap():
+    rng = np.random.default_rng(7)
+    m = rng.normal(0.0, 1.0, size=(8, 3)) + np.array([0.0, 1.0, 3.0])
+    point, lo, hi = stats.iqm_ci(m, reps=2000, seed=3)
+    assert point == pytest.approx(iqm_by_hand(m))
+    want_lo, want_hi = bootstrap_by_hand([m[:, j] for j in range(3)],
+                                         lambda cols: iqm_by_hand(np.stack(cols, 1)), 2000, 11)
+    width = want_hi - want_lo
+    assert lo == pytest.approx(want_lo, abs=0.08 * width) and hi == pytest.approx(want_hi, abs=0.08 * width)
+    assert lo < point < hi
+
+
+def test_bootstrap_is_reproducible_and_leaves_numpy_alone():
+    m = np.array([1.0, 4.0, 2.0, 8.0, 5.0, 7.0])
+    np.random.seed(123)
+    before = np.random.random()
+    np.random.seed(123)
+    a = stats.iqm_ci(m, reps=300, seed=5)
+    stats._MEMO.clear()
+    b = stats.iqm_ci(m, reps=300, seed=5)
+    assert a == b
+    assert np.random.random() == before  # the global generator's state was put back
+    stats._MEMO.clear()
+    c = stats.iqm_ci(m, reps=300, seed=6)
+    assert c[0] == a[0] and c[1:] != a[1:]  # another seed, other resamples
+
+
+def test_per_task_ci_of_three_runs_lies_on_the_resample_values():
+    xs = np.array([10.0, 20.0, 60.0])
+    _, lo, hi = stats.iqm_ci(xs, reps=2000, seed=0)
+    # every resample of 3 from 3 has an IQM (= mean) in this finite set
+    means = {sum(c) / 3 for c in itertools.combinations_with_replacement(xs, 3)}
+    assert min(means) <= lo < hi <= max(means)
+    assert any(math.isclose(lo, v) for v in means) and any(math.isclose(hi, v) for v in means)
+
+
+# --------------------------------------------------------------------------- P(X > Y)
+
+
+def test_probability_of_improvement_counts_pairs_with_ties_as_half():
+    x, y = np.array([3.0, 5.0, 7.0]), np.array([5.0, 1.0, 9.0, 2.0])
+    p, lo, hi = stats.improvement_ci(x, y, reps=500)
+    assert p == pytest.approx(p_by_hand(x, y)) == pytest.approx((2 + 2.5 + 3) / 12)  # 3 > 1, 2; 5 > 1, 2 and = 5; 7 > 5, 1, 2
+    assert 0.0 <= lo <= p <= hi <= 1.0
+    # two tasks: the mean of the per-task probabilities
+    mx = np.array([[3.0, 0.0], [5.0, 1.0], [7.0, 2.0]])
+    my = np.array([[5.0, 10.0], [1.0, 11.0], [9.0, 12.0]])
+    p2, _, _ = stats.improvement_ci(mx, my, reps=200)
+    assert p2 == pytest.approx((p_by_hand(mx[:, 0], my[:, 0]) + 0.0) / 2)
+
+
+def test_probability_of_improvement_ci_matches_an_independent_bootstrap():
+    # 8 runs each, no outlier: the bootstrap distribution is fine-grained (steps of 1/64), so two
+    # independent resamplings agree on its 2.5% and 97.5% points within a few steps
+    rng = np.random.default_rng(4)
+    x, y = rng.normal(0.8, 1.0, 8), rng.normal(0.0, 1.0, 8)
+    _, lo, hi = stats.improvement_ci(x, y, reps=1500, seed=2)
+    want_lo, want_hi = bootstrap_by_hand([x, y], lambda c: p_by_hand(c[0], c[1]), 1500, 9)
+    assert lo == pytest.approx(want_lo, abs=0.07) and hi == pytest.approx(want_hi, abs=0.07)
+    assert hi - lo > 0.3  # a real interval, not a point
+
+
+def test_scores_must_be_finite_and_tasks_must_match():
+    with pytest.raises(ValueError, match="NaN or inf"):
+        stats.iqm_ci(np.array([1.0, np.nan, 2.0]))
+    with pytest.raises(ValueError, match="same tasks"):
+        stats.improvement_ci(np.ones((3, 2)), np.ones((3, 1)))
+    with pytest.raises(ValueError, match="non-empty"):
+        stats.iqm_ci(np.array([]))
+
+
+# --------------------------------------------------------------------------- power
+
+
+@pytest.mark.parametrize("d", [0.6047, 0.77, 1.24, 2.0])
+def test_seeds_needed_against_the_normal_approximation_and_statsmodels(d):
+    n = stats.seeds_needed(d)
+    assert abs(n - math.ceil(n_normal_approx(d))) <= 1
+    sm = pytest.importorskip("statsmodels.stats.power")  # arch brings statsmodels with rliable
+    assert n == math.ceil(sm.TTestIndPower().solve_power(effect_size=d, alpha=0.05, power=0.8))
+
+
+def test_power_by_simulating_t_tests():
+    from scipy.stats import ttest_ind
+
+    d, n = 1.0, stats.seeds_needed(1.0)
+    rng = np.random.default_rng(0)
+    sims = 20000
+    a = rng.normal(d, 1.0, size=(sims, n))
+    b = rng.normal(0.0, 1.0, size=(sims, n))
+    hit = float(np.mean(ttest_ind(a, b, axis=1).pvalue < 0.05))
+    assert hit == pytest.approx(stats.t_test_power(d, n), abs=0.015)
+    assert stats.t_test_power(d, n) >= 0.8 > stats.t_test_power(d, n - 1)
+
+
+def test_pooled_sd_by_hand():
+    a, b = [1.0, 2.0, 6.0], [10.0, 14.0, 9.0, 11.0]
+    va = sum((x - 3.0) ** 2 for x in a) / 2
+    vb = sum((x - 11.0) ** 2 for x in b) / 3
+    assert stats.pooled_sd(a, b) == pytest.approx(math.sqrt((2 * va + 3 * vb) / 5))
+
+
+# --------------------------------------------------------------------------- normalisation
+
+
+def test_anchors_only_at_their_budget():
+    a = stats.anchor("Hopper-v5", 300_000)
+    assert a is not None and a.reference == 2410.0 and a.random == stats.RANDOM_SCORES["Hopper"]
+    assert float(a.normalise(a.random)) == 0.0 and float(a.normalise(2410.0)) == pytest.approx(1.0)
+    assert stats.anchor("Hopper-v5", 1_000_000) is None  # no published TD3 number at 1M here
+    assert stats.anchor("Pendulum-v1", 300_000) is None
+
+
+# --------------------------------------------------------------------------- through the report
+
+
+def _run(root: Path, env: str, algo: str, seed: int, tests: list[tuple[int, float]], budget: int,
+         extra_cfg: dict | None = None, individuals: list[int] | None = None) -> Path:
+    d = root / env / f"{algo}-s{seed}"
+    d.mkdir(parents=True)
+    cfg = {"env": env, "algo": algo, "seed": seed, "total_steps": budget, **(extra_cfg or {})}
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    ind = individuals or [0] * len(tests)
+    rows = "".join(f"{t},1,{i},{r},1.0,{t / 100}\n" for (t, r), i in zip(tests, ind))
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n" + rows)
+    return d
+
+
+FINALS = {  # env -> algo -> final returns of seeds 0, 1, 2 (last test at 300,000)
+    "Hopper-v5": {"terl": [300.0, 1500.0, 3000.0], "td3": [2900.0, 350.0, 2600.0]},
+    "Walker2d-v5": {"terl": [1000.0, 2800.0, 850.0], "td3": [3400.0, 1050.0, 3600.0]},
+}
+
+
+@pytest.fixture(scope="module")
+def handmade(tmp_path_factory):
+    root = tmp_path_factory.mktemp("handmade")
+    for env, by_algo in FINALS.items():
+        for algo, finals in by_algo.items():
+            for seed, f in enumerate(finals):
+                # tests at 100k, 200k, 280k, 300k: the late window (last 30k) holds 280k and 300k
+                _run(root, env, algo, seed, [(100_000, 10.0), (200_000, f / 2), (280_000, f - 100.0), (300_000, f)],
+                     300_000)
+    rep = report.build(root, reps=400)
+    files = report.write_report(rep, tmp_path_factory.mktemp("out"))
+    return root, rep, files
+
+
+def _norm(env: str, x: float) -> float:
+    ref = {"Hopper": 2410.0, "Walker2d": 3335.0}[env.split("-")[0]]
+    rnd = stats.RANDOM_SCORES[env.split("-")[0]]
+    return (x - rnd) / (ref - rnd)
+
+
+def test_report_iqm_and_poi_on_handmade_runs(handmade):
+    _, rep, files = handmade
+    iqm = pd.read_csv(files["iqm_csv"])
+    for env, by_algo in FINALS.items():
+        for algo, finals in by_algo.items():
+            r = iqm[(iqm["statistic"] == "final") & (iqm["task"] == env) & (iqm["variant"] == algo)].iloc[0]
+            assert r["iqm"] == pytest.approx(iqm_by_hand([_norm(env, f) for f in finals]))
+            assert r["normalised"] and r["n_runs"] == 3 and r["ci_low"] <= r["iqm"] <= r["ci_high"]
+            late = [((f - 100.0) + f) / 2 for f in finals]
+            r = iqm[(iqm["statistic"] == "late") & (iqm["task"] == env) & (iqm["variant"] == algo)].iloc[0]
+            assert r["iqm"] == pytest.approx(iqm_by_hand([_norm(env, x) for x in late]))
+    for algo in ("terl", "td3"):
+        allv = [_norm(e, f) for e in FINALS for f in FINALS[e][algo]]
+        r = iqm[(iqm["statistic"] == "final") & (iqm["task"] == stats.ALL_TASKS) & (iqm["variant"] == algo)].iloc[0]
+        assert r["n_runs"] == 6 and r["iqm"] == pytest.approx(iqm_by_hand(allv))
+    poi = pd.read_csv(files["poi_csv"])
+    per_task = []
+    for env in FINALS:
+        want = p_by_hand(FINALS[env]["terl"], FINALS[env]["td3"])
+        per_task.append(want)
+        r = poi[(poi["statistic"] == "final") & (poi["task"] == env) & (poi["y"] == "td3")].iloc[0]
+        assert r["x"] == "terl" and r["p"] == pytest.approx(want)
+    r = poi[(poi["statistic"] == "final") & (poi["task"] == stats.ALL_TASKS)].iloc[0]
+    assert r["p"] == pytest.approx(np.mean(per_task)) and r["ci_low"] <= r["p"] <= r["ci_high"]
+
+
+def test_report_power_on_handmade_runs(handmade):
+    _, _, files = handmade
+    power = pd.read_csv(files["power_csv"])
+    for env, margin in (("Hopper-v5", 836.0), ("Walker2d-v5", 763.0)):
+        a, b = FINALS[env]["terl"], FINALS[env]["td3"]
+        sp = math.sqrt((np.var(a, ddof=1) + np.var(b, ddof=1)) / 2)  # equal n: the mean of the variances
+        r = power[(power["statistic"] == "final") & (power["task"] == env)].iloc[0]
+        assert r["pooled_sd"] == pytest.approx(sp) and r["effect_size"] == pytest.approx(margin / sp)
+        assert abs(r["seeds_per_arm"] - math.ceil(n_normal_approx(margin / sp))) <= 1
+
+
+def test_report_tables_name_sample_std_and_n(handmade):
+    _, rep, files = handmade
+    md = files["report"].read_text()
+    t2 = files["table_md"].read_text()
+    assert "Mean ± sample std (n − 1), n = 3" in t2
+    for f in ("table2.csv", "table2_late.csv"):
+        csv = pd.read_csv(files["table_csv"].parent / f)
+        for _, r in csv.iterrows():
+            fin = FINALS[r["env"]][r["variant"]]
+            vals = fin if f == "table2.csv" else [f_ - 50.0 for f_ in fin]
+            assert r["std"] == pytest.approx(np.std(vals, ddof=1))
+    # every line with a '±' is a table row or sits under a caption that names the statistic
+    assert md.count("sample std (n − 1)") >= 3
+    assert "## Interval estimates, probability of improvement, power" in md
+    assert "(normalised)" in md and "400 replications" in md  # the bootstrap's size is stated
+    assert files["fig_intervals"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert files["fig_profiles"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_short_and_over_budget_runs_are_marked(tmp_path):
+    root = tmp_path / "runs"
+    for seed in (0, 1):
+        _run(root, "Pendulum-v1", "td3", seed, [(10_000, -500.0), (20_050, -150.0 - seed)], 20_000)
+    _run(root, "Pendulum-v1", "terl", 0, [(10_000, -600.0), (15_000, -300.0)], 20_000)  # stopped early
+    _run(root, "Pendulum-v1", "terl", 1, [(10_000, -600.0), (20_000, -200.0)], 20_000)
+    _run(root, "Pendulum-v1", "erl", 0, [(11_000, -900.0), (22_000, -1000.0)], 20_000)  # a generation over
+    rep = report.build(root, reps=50)
+    row = rep.table_md.splitlines()[2]
+    cells = dict(zip([c.strip() for c in rep.table_md.splitlines()[0].strip("|").split("|")][1:],
+                     [c.strip() for c in row.strip("|").split("|")][1:]))
+    assert cells["TERL"].endswith("†") and cells["ERL (TD3)"].endswith("‡") and not cells["TD3"].endswith(("†", "‡"))
+    assert "†" in rep.late_md.splitlines()[2] and "† a run in this cell ended short" in rep.table_md
+    assert any("ended short of the budget of 20,000 steps (last test at t = 15,000)" in n for n in rep.notes["table"])
+    iqm = rep.stats.iqm
+    assert iqm[(iqm["variant"] == "terl")]["short_runs"].tolist() == [1, 1]
+    assert "†" in report.iqm_markdown(rep.stats, "final")
+    assert rep.table.set_index("variant").loc["terl", "short_runs"] == 1
+    assert rep.table.set_index("variant").loc["erl", "over_runs"] == 1
+
+
+def test_erl_re2_champion_and_rl_agent_are_two_rows(tmp_path):
+    root = tmp_path / "runs"
+    cfg = {"erl_re2": {"pop_size": 5}}
+    # champion (a head 0-4) and RL agent (individual 5) at every test; no event log: the
+    # individual tells them apart
+    champ = {0: [-400.0, -150.0], 1: [-380.0, -160.0]}
+    rl = {0: [-420.0, -100.0], 1: [-300.0, -200.0]}
+    for s in (0, 1):
+        tests = [(10_000, champ[s][0]), (10_000, rl[s][0]), (20_200, champ[s][1]), (20_200, rl[s][1])]
+        _run(root, "Pendulum-v1", "erl-re2", s, tests, 20_000, cfg, individuals=[2, 5, 1, 5])
+    df = load_runs(root)
+    assert set(df["variant"]) == {"erl-re2", "erl-re2/rl", "erl-re2/best-of-two"}
+    rep = report.build(root, reps=50)
+    t = rep.table.set_index("variant")
+    assert t.loc["erl-re2", "mean"] == pytest.approx(np.mean([-150.0, -160.0]))
+    assert t.loc["erl-re2/rl", "mean"] == pytest.approx(np.mean([-100.0, -200.0]))
+    assert t.loc["erl-re2/best-of-two", "mean"] == pytest.approx(np.mean([-100.0, -160.0]))
+    header = rep.table_md.splitlines()[0]
+    assert "ERL-Re2 (champion)" in header and "ERL-Re2 (RL agent)" in header
+    assert "ERL-Re2 (better of two, biased up)" in header
+    row = [c.strip() for c in rep.table_md.splitlines()[2].strip("|").split("|")]
+    assert row[2].startswith("**") and "**" not in row[3]  # the RL agent is best here; the biased row never bold
+    assert "erl-re2/best-of-two" not in set(rep.stats.iqm["variant"])  # nor in the statistics
+
+
+def test_cli_rejects_a_bad_bootstrap_count(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        report.main([str(tmp_path), "--bootstrap-reps", "0"])
+    assert "--bootstrap-reps must be at least 1" in capsys.readouterr().err
