@@ -10,7 +10,8 @@ Everything takes a *score frame*: one row per run with columns ``env``, ``varian
 Conventions (the report states them too):
 
 - **normalised scores**: per task, ``(score - random) / (reference - random)``, with the
-  random-policy score and a published TD3 score at the same budget (:data:`ANCHORS`); a task
+  random-policy score and a published TD3 score at the same budget (:data:`RANDOM_SCORES`,
+  :data:`PUBLISHED_TD3`, :func:`anchor`); a task
   without both anchors at the run's budget keeps its raw score, and the aggregate over tasks
   takes only the normalised ones;
 - **IQM** is ``rliable.metrics.aggregate_iqm``, i.e. ``scipy.stats.trim_mean(x, 0.25)`` over

@@ -47,8 +47,9 @@ def final_return(run_dir: Path) -> tuple[float, float]:
 
 
 def mean_std(xs: list[float]) -> tuple[float, float]:
+    """Mean and sample std (n - 1; NaN for one value), as the report's tables give them."""
     m = sum(xs) / len(xs)
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
+    return m, (math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else float("nan"))
 
 
 def interp(x: float, xs: list[float], ys: list[float]) -> float:

@@ -18,7 +18,8 @@ from . import independent as ind
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ALL_FILES = ["report.md", "table2.md", "table2.csv", "table2_late.csv", "fig3_learning_curves.png", "fig4_exploration_stage.png",
-             "fig5_ablation.png", "table_ablation.md", "table_ablation.csv", "diagnostics.csv", "runs.csv", "results.parquet"]
+             "fig5_ablation.png", "table_ablation.md", "table_ablation.csv", "diagnostics.csv", "runs.csv", "results.parquet",
+             "stats_iqm.csv", "stats_improvement.csv", "fig_interval_estimates.png", "fig_performance_profiles.png"]
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +34,7 @@ def full_report(runset, tmp_path_factory):
 
 
 def independent_finals(runs: list[Path]) -> dict[tuple[str, str], tuple[float, float, int]]:
-    """(env, variant) -> (mean, std ddof 0, n) of the final test returns, from the raw files."""
+    """(env, variant) -> (mean, sample std, n) of the final test returns, from the raw files."""
     groups: dict[tuple[str, str], list[float]] = {}
     for rd in runs:
         cfg = ind.config(rd)
@@ -171,7 +172,7 @@ def test_learning_curves_are_means_over_seeds_on_a_common_grid(runset):
         for _, r in c.iterrows():
             ys = [ind.interp(r["t"], xs, vs) for xs, vs in series]
             m, s = ind.mean_std(ys)
-            assert r["mean"] == pytest.approx(m) and r["std"] == pytest.approx(s, abs=1e-9)
+            assert r["mean"] == pytest.approx(m) and r["std"] == pytest.approx(s, abs=1e-9, nan_ok=True)
             assert r["n_runs"] == len(runs)
 
 

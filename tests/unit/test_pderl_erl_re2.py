@@ -220,21 +220,28 @@ def test_report_table2_in_the_papers_layout(pderl_run, re2_run, tmp_path):
         finish_run(d, cfg, ev, 1.0)
     rep = build(runs)
     header = rep.table_md.splitlines()[0]
-    assert "PDERL (TD3)" in header and "ERL-Re2" in header
+    assert "PDERL (TD3)" in header and "ERL-Re2 (champion)" in header and "ERL-Re2 (RL agent)" in header
     assert variant_order(["td3", "erl-re2", "terl", "pderl", "erl", "ppo", "cemrl"]) == [
         "terl", "erl", "pderl", "erl-re2", "cemrl", "td3", "ppo"]
     md = paper_layout_md(rep.table)
-    assert md.splitlines()[0] == "| environment | TERL | ERL (TD3) | PDERL (TD3) | ERL-Re2 | TD3 | PPO |"
-    row = md.splitlines()[2]
+    table = [l for l in md.splitlines() if l.startswith("|")]
+    assert md.splitlines()[0].startswith("Ours: mean ± sample std (n − 1)")
+    assert table[0] == "| environment | TERL | ERL (TD3) | PDERL (TD3) | ERL-Re2 (champion) | TD3 | PPO |"
+    row = table[2]
     assert "(paper -148 ± 18)" in row and "(paper -581 ± 178)" in row and "(paper -564 ± 103)" in row
     assert "(paper -201 ± 40)" in row and "(paper -153 ± 24)" in row and "(paper -937 ± 156)" in row
     assert row.count("– (paper") == 4  # TERL, ERL, TD3, PPO: no runs here
-    # ERL-Re2 reports the better of its champion and its RL agent at its last test
+    # ERL-Re2's summary keeps the better of its champion and its RL agent at its last test (its
+    # authors' number); the report shows the champion and the RL agent as two rows, and the
+    # better of two only as its own, labelled row
     ev = re2_run[2]
     last_t = [e for e in ev if e["kind"] == "test"][-1]["t"]
-    best = max(e["return_mean"] for e in ev if e["kind"] == "test" and e["t"] == last_t)
-    assert json.loads((runs / "erl-re2" / "summary.json").read_text())["final_return"] == pytest.approx(best)
-    assert rep.table.set_index("variant").loc["erl-re2", "mean"] == pytest.approx(best)
+    last = {e["actor"]: e["return_mean"] for e in ev if e["kind"] == "test" and e["t"] == last_t}
+    assert json.loads((runs / "erl-re2" / "summary.json").read_text())["final_return"] == pytest.approx(max(last.values()))
+    t = rep.table.set_index("variant")
+    assert t.loc["erl-re2", "mean"] == pytest.approx(last["champion"])
+    assert t.loc["erl-re2/rl", "mean"] == pytest.approx(last["rl"])
+    assert t.loc["erl-re2/best-of-two", "mean"] == pytest.approx(max(last.values()))
     files = write_report(rep, tmp_path / "report")
     assert files["paper_md"].read_text() == md
     assert "In the paper's layout" in files["report"].read_text()
