@@ -58,7 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override any config field, e.g. --set td3.batch_size=128 (repeatable)")
     p.add_argument("--out", help="run folder (default runs/<env>-<algo>-s<seed>-<time>); must not exist")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its newest valid checkpoint "
+                   "(one that matches its manifest; a damaged one is reported and the next older is used)")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="with --resume: also accept a checkpoint written before checkpoint manifests "
+                        "(unverified); only for a run folder nobody else could write")
     p.add_argument("--address", help="Ray address: 'auto' or host:port joins a cluster "
                    "(default: $RAY_ADDRESS, else a local Ray with --num-cpus)")
     p.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray (default 2)")
@@ -165,15 +169,34 @@ def default_out(cfg: RunConfig) -> Path:
 class Prepared:
     """Everything checked and decided before Ray starts."""
 
-    def __init__(self, cfg: RunConfig, run_dir: Path, resume_from: Path | None, kept_events: int):
+    def __init__(self, cfg: RunConfig, run_dir: Path, resume_from: Path | None, kept_events: int,
+                 damaged: list | None = None, notes: list[str] | None = None):
         self.cfg, self.run_dir, self.resume_from, self.kept_events = cfg, run_dir, resume_from, kept_events
+        #: Newer checkpoints found damaged on --resume, (folder, reason): set aside by execute.
+        self.damaged = list(damaged or [])
+        #: Lines execute prints before it resumes (damage found, steps redone).
+        self.notes = list(notes or [])
+        #: Environment steps the log had reached past the checkpoint (None: not known).
+        self.redone: int | None = None
+
+
+def steps_redone(run_dir: Path, ckpt: Path, ckpt_t: int) -> int:
+    """Environment steps the run had reached past ``ckpt`` (in its log): what a resume
+    from it collects again."""
+    from terl_ray.core.outputs import read_events
+
+    last = max((int(e["t"]) for e in read_events(run_dir / "events.jsonl") if isinstance(e.get("t"), int)), default=0)
+    return max(0, last - int(ckpt_t))
 
 
 def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared]:
     """Parse and check everything; create (or reopen) the run folder. No Ray yet."""
-    from terl_ray.core.coordinator import checkpoint_config, list_checkpoints
+    from terl_ray.core.checkpoints import choose, probe, step_of
+    from terl_ray.core.coordinator import checkpoint_config
 
     args = build_parser().parse_args(argv)
+    if args.trust_checkpoint and not args.resume:
+        raise ConfigError("--trust-checkpoint only applies to --resume DIR: drop it, or add --resume")
     if args.resume:
         clash = [f"--{k.replace('_', '-')}" for k in ("env", "algo", "total_steps", "pop_size", "seed", "ratio",
                                                       "schedule", "config", "preset", "out")
@@ -188,20 +211,28 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
         run_dir = Path(args.resume)
         if not run_dir.is_dir():
             raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder")
-        ckpts = list_checkpoints(run_dir)
-        if not ckpts:
-            raise ConfigError(f"--resume {str(run_dir)!r}: no checkpoint in {run_dir}/checkpoints; start a fresh run")
         if (run_dir / "summary.json").exists() and not _stopped_on_error(run_dir):
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
-        ckpt = ckpts[-1]
+        # The newest checkpoint that matches its manifest (damaged newer ones reported);
+        # then every file of it is checked to be readable without unpickling any object.
+        choice = choose(run_dir, trust=args.trust_checkpoint)
+        ckpt = choice.ckpt
+        probe(ckpt)
         cfg = checkpoint_config(ckpt)
         if sets:
             cfg = run_config(to_dict(cfg), **sets)
         check_env(cfg.env)
         import json
 
-        kept = json.loads((ckpt / "coordinator.json").read_text())["num_events"]
-        return args, Prepared(cfg, run_dir, ckpt, kept)
+        st = json.loads((ckpt / "coordinator.json").read_text())
+        kept = st["num_events"]
+        notes = choice.lines()
+        redone = steps_redone(run_dir, ckpt, step_of(ckpt))
+        if choice.damaged:
+            notes.append(f"resuming from the older checkpoint {ckpt.name} instead: {redone} steps since it are redone")
+        prep = Prepared(cfg, run_dir, ckpt, kept, damaged=choice.damaged, notes=notes)
+        prep.redone = redone
+        return args, prep
     cfg = resolve_config(args)
     check_env(cfg.env)
     run_dir = new_run_dir(Path(args.out) if args.out else default_out(cfg))
@@ -268,11 +299,17 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     cfg, run_dir = prep.cfg, prep.run_dir
     events_path = run_dir / "events.jsonl"
     if prep.resume_from is not None:
+        from terl_ray.core.checkpoints import set_aside
+
+        for line in prep.notes:
+            print(line, file=sys.stderr, flush=True)
+        set_aside(prep.damaged)  # damaged.step_<t>: kept for a look, never resumed from or pruned
         moved = truncate_events(events_path, prep.kept_events)
         remove_partial_checkpoints(run_dir)
         if (run_dir / "summary.json").exists():  # it stopped on an error: keep that summary aside
             os.replace(run_dir / "summary.json", run_dir / f"summary.stopped.{int(time.time())}.json")
-        print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside)", flush=True)
+        redone = "" if prep.redone is None else f", {prep.redone} steps redone"
+        print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside{redone})", flush=True)
     write_config(run_dir, cfg)  # on resume: the checkpoint's config, with any new resources
     events = read_events(events_path)
     if local:

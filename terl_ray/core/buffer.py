@@ -112,5 +112,6 @@ class ReplayBuffer:
 
     def load(self, path: str | Path) -> None:
         """Read a file written by :meth:`save`."""
-        with np.load(path) as z:
-            self.load_state({k: z[k] for k in z.files})
+        from terl_ray.core.checkpoints import load_npz
+
+        self.load_state(load_npz(path))  # allow_pickle=False: no pickled object is read

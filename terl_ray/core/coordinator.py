@@ -27,6 +27,7 @@ from typing import Any, Callable, Iterable, Protocol, Sequence
 import numpy as np
 
 from terl_ray.core.buffer import ReplayBuffer
+from terl_ray.core.checkpoints import FORMAT, load_npz, write_manifest
 from terl_ray.algorithms.terl import TwoStageController, outcome_event, pso_population
 from terl_ray.core.config import RunConfig, from_dict, to_dict
 from terl_ray.core.envs import check_env
@@ -466,8 +467,8 @@ class Coordinator:
         self.last_test = st.get("last_test")
         vel = ckpt / "velocities.npz"
         if vel.exists():
-            with np.load(vel) as z:
-                self.velocities = [z[f"arr_{i}"] for i in range(len(z.files))]
+            z = load_npz(vel)
+            self.velocities = [z[f"arr_{i}"] for i in range(len(z))]
         load_population(ckpt, self.pop, self._gather, self.ctrl.t)
         if self.ctrl.stage == 2:
             self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
@@ -504,8 +505,10 @@ def save_population(tmp: Path, pop: Population, gather: Callable[[Sequence[Any]]
 def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunConfig) -> Path:
     """Write the driver's state and the config, move ``tmp`` into place atomically and drop
     the checkpoints beyond ``keep_checkpoints``. Returns the checkpoint folder."""
-    (tmp / "coordinator.json").write_text(json.dumps(state))
+    # checkpoint_format: this checkpoint has a manifest (one without it is then damaged).
+    (tmp / "coordinator.json").write_text(json.dumps({**state, "checkpoint_format": FORMAT}))
     (tmp / "config.json").write_text(json.dumps(to_dict(cfg)))
+    write_manifest(tmp, int(final.name[len(CHECKPOINT_PREFIX):]))  # last: every other file is complete
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -526,7 +529,8 @@ def load_population(ckpt: Path, pop: Population, gather: Callable[[Sequence[Any]
 
 
 def list_checkpoints(run_dir: str | Path) -> list[Path]:
-    """Complete checkpoints of a run, oldest first."""
+    """Complete checkpoints of a run, oldest first (not verified: ``--resume`` picks the
+    newest that matches its manifest, :func:`terl_ray.core.checkpoints.choose`)."""
     root = Path(run_dir) / "checkpoints"
     if not root.is_dir():
         return []

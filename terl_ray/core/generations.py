@@ -52,6 +52,7 @@ import numpy as np
 
 from terl_ray.algorithms import method_class
 from terl_ray.algorithms.operators import actor_layout
+from terl_ray.core.checkpoints import load_npz
 from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
 from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
@@ -387,8 +388,7 @@ class GenerationLoop:
         self.next_checkpoint_t = st["next_checkpoint_t"]
         self.elapsed_before = float(st["elapsed"])
         self._t0 = time.perf_counter()
-        with np.load(ckpt / "method.npz") as z:
-            arrays = {k: z[k] for k in z.files}
+        arrays = load_npz(ckpt / "method.npz")  # allow_pickle=False: no pickled object is read
         self.method.load_state(st["method"], arrays)
         self.best.load(st, ckpt)
         self.last_round = list(st.get("last_round", []))

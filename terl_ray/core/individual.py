@@ -16,6 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from terl_ray.core.checkpoints import load_tensors
 from terl_ray.core.config import RunConfig
 from terl_ray.core.errors import NonFiniteError
 from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
@@ -498,7 +499,9 @@ class Individual:
         return bio.getvalue()
 
     def set_state(self, blob: bytes) -> None:
-        state = torch.load(io.BytesIO(blob), weights_only=False, map_location=self.learner.device)
+        # weights_only: tensors and plain data (the RNG states are dicts of ints), never a
+        # pickled object, so a forged checkpoint file cannot run code here.
+        state = load_tensors(blob, f"individual {self.index}'s state", map_location=self.learner.device)
         self.learner.load_state_dict(state["learner"])
         self.rng.bit_generator.state = state["rng"]
         set_env_rng_state(self.env, state["env_rng"])

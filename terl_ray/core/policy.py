@@ -216,7 +216,9 @@ class BestTest:
         was kept has neither: the best then restarts from the first test after the resume."""
         path = Path(ckpt) / self.FILE
         self.test = state.get("best_test")
-        self.actor = np.load(path) if (self.test is not None and path.exists()) else None
+        from terl_ray.core.checkpoints import load_npy
+
+        self.actor = load_npy(path) if (self.test is not None and path.exists()) else None
         if self.actor is None:
             self.test = None
         self.version = int(state.get("best_version", 0))
