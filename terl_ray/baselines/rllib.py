@@ -87,6 +87,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from terl_ray.core.checkpoints import FORMAT as CHECKPOINT_FORMAT
+from terl_ray.core.checkpoints import CheckpointError, choose, set_aside, write_manifest
 from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
 from terl_ray.baselines import RLLIB_ALGOS
 
@@ -375,9 +377,13 @@ class RLlibRun:
         cfg: validated config with ``algo`` 'ppo' or 'sac'.
         run_dir: the run folder (written as in :mod:`terl_ray.core.outputs`).
         resume_from: a checkpoint folder written by :meth:`checkpoint` to continue from.
+        trust_checkpoint: read ``resume_from`` although it is made of pickles (RLlib's own
+            checkpoint format and the replay buffer), which can run code when read: only
+            for a run folder nobody else could write. Without it a resume is refused.
     """
 
-    def __init__(self, cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | None = None):
+    def __init__(self, cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | None = None,
+                 trust_checkpoint: bool = False):
         import torch
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
@@ -396,7 +402,7 @@ class RLlibRun:
         self._t0 = time.perf_counter()
         self._pending: list[dict] = []
         if resume_from is not None:
-            self.load(resume_from)
+            self.load(resume_from, trust_checkpoint)
 
     # ------------------------------------------------------------------ events
 
@@ -490,7 +496,8 @@ class RLlibRun:
             with open(tmp / BUFFER_FILE, "wb") as fh:
                 pickle.dump(buf.get_state(), fh, protocol=pickle.HIGHEST_PROTOCOL)
         (tmp / "config.json").write_text(json.dumps(to_dict(self.cfg)))
-        (tmp / STATE_FILE).write_text(json.dumps(self.state()))
+        (tmp / STATE_FILE).write_text(json.dumps({**self.state(), "checkpoint_format": CHECKPOINT_FORMAT}))
+        write_manifest(tmp, self.t)  # last: every other file is complete (terl_ray.core.checkpoints)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -499,10 +506,14 @@ class RLlibRun:
         self.timing["checkpoint_s"] += time.perf_counter() - t0
         return final
 
-    def load(self, ckpt: str | Path) -> None:
+    def load(self, ckpt: str | Path, trust_checkpoint: bool = False) -> None:
         from terl_ray.core.envs import set_env_rng_state
 
         ckpt = Path(ckpt)
+        if not trust_checkpoint:
+            raise CheckpointError(f"{ckpt} is an RLlib checkpoint: RLlib's own files and {BUFFER_FILE} are pickles, "
+                                  "which can run code when read; pass --trust-checkpoint (trust_checkpoint=True) "
+                                  "if nobody else could write this run folder")
         st = json.loads((ckpt / STATE_FILE).read_text())
         self.algo.restore_from_path(str((ckpt / ALGO_DIR).resolve()))
         buf = getattr(self.algo, "local_replay_buffer", None)
@@ -552,7 +563,7 @@ def single_agent(cfg: RunConfig) -> RunConfig:
 
 def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | None = None,
               kept_events: int | None = None, on_events: Callable[[list[dict], Path], None] | None = None,
-              progress: bool = False, until_t: int | None = None) -> dict | None:
+              progress: bool = False, until_t: int | None = None, trust_checkpoint: bool = False) -> dict | None:
     """One PPO/SAC run in this process (Ray must be initialised); writes the run folder.
 
     ``on_events(new_events, run_dir)`` is called after every iteration (the Tune
@@ -560,6 +571,7 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     checkpoint's event count first. ``until_t`` stops early (with a checkpoint) once that
     many steps are done; then nothing is summarised and None is returned, and
     ``resume_from`` = the last checkpoint continues the run. Returns the summary.
+    ``trust_checkpoint``: see :class:`RLlibRun` (a resume is refused without it).
     """
     from terl_ray.core.outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
                            write_config, write_tests_csv)
@@ -569,6 +581,10 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     run_dir.mkdir(parents=True, exist_ok=True)
     events_path = run_dir / "events.jsonl"
     if resume_from is not None:
+        if not trust_checkpoint:  # before anything is changed in the run folder
+            raise CheckpointError(f"--resume {str(run_dir)!r}: an RLlib checkpoint is made of pickles (RLlib's own "
+                                  f"format and {BUFFER_FILE}), which can run code when read; pass "
+                                  "--trust-checkpoint if nobody else could write this run folder")
         if kept_events is None:
             kept_events = int(json.loads((Path(resume_from) / STATE_FILE).read_text())["num_events"])
         truncate_events(events_path, kept_events)
@@ -576,7 +592,7 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
         write_config(run_dir, cfg)
     events = read_events(events_path)
     log = EventLog(events_path)
-    run = RLlibRun(cfg, run_dir, resume_from)
+    run = RLlibRun(cfg, run_dir, resume_from, trust_checkpoint)
     run.sinks.append(log)
     bar = None
     if progress:
@@ -644,7 +660,10 @@ def rllib_trainable(config: dict) -> None:
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
     resume_from, kept = restore_trial(run_dir, STATE_FILE)
-    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter()) is None:
+    # Trusted: a trial is restored only by resuming its Tune experiment, which reads Tune's
+    # own pickled state from the same storage first (docs/fault-tolerance.md).
+    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter(),
+                 trust_checkpoint=True) is None:
         raise RuntimeError("the run was stopped before it finished")
 
 
@@ -662,7 +681,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override any config field, e.g. --set rllib.train_batch_size=1024 (repeatable)")
     p.add_argument("--out", help="run folder (default runs/<env>-<algo>-s<seed>-<time>); must not exist")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its newest valid checkpoint "
+                   "(needs --trust-checkpoint: RLlib checkpoints are pickles)")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="with --resume: read the checkpoint's pickles (RLlib's format, the replay buffer), which "
+                        "can run code; only for a run folder nobody else could write")
     p.add_argument("--address", help="Ray address ('auto' joins a cluster; default $RAY_ADDRESS, else local)")
     p.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -681,13 +704,19 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
         if clash:
             raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)}")
         run_dir = Path(args.resume)
-        ckpts = list_checkpoints(run_dir)
-        if not ckpts:
-            raise ConfigError(f"--resume {str(run_dir)!r}: no checkpoint in {run_dir}/checkpoints")
+        if not args.trust_checkpoint:
+            raise CheckpointError(f"--resume {str(run_dir)!r}: an RLlib checkpoint is made of pickles (RLlib's own "
+                                  f"format and {BUFFER_FILE}), which can run code when read; pass "
+                                  "--trust-checkpoint if nobody else could write this run folder")
         if (run_dir / "summary.json").exists():
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
-        cfg = validate(from_dict(RunConfig, json.loads((ckpts[-1] / "config.json").read_text())))
-        return args, cfg, run_dir, ckpts[-1]
+        # The newest checkpoint that matches its manifest; damaged newer ones are reported.
+        choice = choose(run_dir, trust=True, state_file=STATE_FILE)
+        for line in choice.lines():
+            print(line, file=sys.stderr)
+        set_aside(choice.damaged)
+        cfg = validate(from_dict(RunConfig, json.loads((choice.ckpt / "config.json").read_text())))
+        return args, cfg, run_dir, choice.ckpt
     base = load_yaml(args.config) if args.config else {}
     flags = {"algo": args.algo, "env": args.env, "total_steps": args.total_steps, "seed": args.seed}
     overrides = {k: v for k, v in flags.items() if v is not None}
@@ -715,7 +744,8 @@ def main(argv: list[str] | None = None) -> int:
         ray.init(address=address, log_to_driver=True)
     else:  # "local": our own Ray, never another user's `ray start` cluster found via /tmp/ray
         ray.init(address="local", num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=True)
-    run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty())
+    run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),
+              trust_checkpoint=args.trust_checkpoint)
     return 0
 
 

@@ -78,7 +78,19 @@ def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
         for name in ("events.jsonl", "config.yaml", "tests.csv"):
             if not (run_dir / name).exists() and (src / name).exists():
                 shutil.copy2(src / name, run_dir / name)
-    return dst, int(json.loads((dst / state_file).read_text())["num_events"])
+    # The newest checkpoint of the trial folder that matches its manifest (a damaged one is
+    # reported and set aside). Trusted as to format: resuming a Tune experiment has already
+    # read Tune's own pickled state from this storage; TERL's files are still read with
+    # loaders that build no object (terl_ray.core.checkpoints).
+    from terl_ray.core.checkpoints import choose, probe, set_aside
+
+    choice = choose(run_dir, trust=True, state_file=state_file, flag="restoring trial")
+    for line in choice.lines():
+        print(line, flush=True)
+    set_aside(choice.damaged)
+    if state_file == "coordinator.json":
+        probe(choice.ckpt)
+    return choice.ckpt, int(json.loads((choice.ckpt / state_file).read_text())["num_events"])
 
 
 def trial_reporter():

@@ -137,7 +137,15 @@ def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     assert not (out / "summary.json").exists()
     ckpt = list_checkpoints(out)[-1]
     assert ckpt.name == "step_0000000500" and (ckpt / "algorithm").is_dir()
-    summary = run_rllib(cfg, out, resume_from=ckpt)
+    # RLlib checkpoints are pickles: a resume is refused (one line, nothing changed) unless trusted.
+    from terl_ray.core.checkpoints import CheckpointError
+
+    before = (out / "events.jsonl").read_bytes()
+    with pytest.raises(CheckpointError, match="--trust-checkpoint"):
+        run_rllib(cfg, out, resume_from=ckpt)
+    assert (out / "events.jsonl").read_bytes() == before
+    assert (ckpt / "manifest.json").is_file()
+    summary = run_rllib(cfg, out, resume_from=ckpt, trust_checkpoint=True)
     assert summary["algo"] == "ppo" and summary["total_steps"] == 1000
     tests = assert_shared_format(out, "ppo", "Pendulum-v1", 2, 1000, 2)
     assert [e["t"] for e in tests] == [250, 500, 750, 1000]
@@ -156,7 +164,7 @@ def test_sac_runs_and_resumes_with_its_replay_buffer(ray_session, tmp_path):
     assert run_rllib(cfg, out, until_t=500) is None
     ckpt = list_checkpoints(out)[-1]
     assert json.loads((ckpt / "rllib_state.json").read_text())["t"] == 500
-    probe = RLlibRun(cfg, tmp_path / "probe", resume_from=ckpt)
+    probe = RLlibRun(cfg, tmp_path / "probe", resume_from=ckpt, trust_checkpoint=True)
     try:
         assert probe.t == 500
         assert probe.algo.local_replay_buffer.get_num_timesteps() == 500
@@ -173,7 +181,7 @@ def test_sac_runs_and_resumes_with_its_replay_buffer(ray_session, tmp_path):
                                    rtol=1e-5, atol=1e-6)
     finally:
         probe.stop()
-    summary = run_rllib(cfg, out, resume_from=ckpt)
+    summary = run_rllib(cfg, out, resume_from=ckpt, trust_checkpoint=True)
     assert summary["algo"] == "sac"
     tests = assert_shared_format(out, "sac", "Pendulum-v1", 2, 750, 2)
     # SAC samples in fragments that divide test_every: every test runs exactly when due.
