@@ -16,6 +16,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+# The two readings of the stage-2 copy into b (``terl.copy_rule``, docs/algorithm.md):
+# ``population_best``: Algorithm 1 line 17, the episode's new best B[i] exceeds
+# max(B) = B[b] taken before it; then B[b] = B[i].
+# ``own_best``: the exploitation-stage prose ("if P_i's fitness is greater than the
+# previous best fitness"), the episode beats i's own previous best B[i]; then
+# B[b] = max(B[b], B[i]).
+from terl_ray.core.config import COPY_RULES
+
 
 @dataclass(frozen=True)
 class Outcome:
@@ -34,7 +42,8 @@ class Outcome:
     b: int
     improved: bool
     copied_to_best: bool
-    """Stage 2: copy ``individual``'s actor into ``b`` (spec: actor only)."""
+    """Stage 2: copy ``individual``'s actor into ``b`` (spec: actor only; b keeps its
+    critic). When it happens depends on ``copy_rule`` (:data:`COPY_RULES`)."""
     trained: int | None
     """Who makes ``updates`` gradient updates now (None before learning starts)."""
     updates: int
@@ -75,17 +84,21 @@ class TwoStageController:
         pso_interval_stage1: int = 10_000,
         pso_interval_stage2: int = 1_000,
         test_every: int = 5_000,
+        copy_rule: str = "population_best",
     ):
         if pop_size < 1:
             raise ValueError(f"pop_size must be at least 1, got {pop_size}")
         if not 0.0 <= ratio <= 1.0:
             raise ValueError(f"ratio must be in [0, 1], got {ratio}")
+        if copy_rule not in COPY_RULES:
+            raise ValueError(f"copy_rule must be one of {', '.join(COPY_RULES)}, got {copy_rule!r}")
         self.n = int(pop_size)
         self.total_steps = int(total_steps)
         self.ratio = float(ratio)
         self.learning_starts = int(learning_starts)
         self.pso_intervals = (int(pso_interval_stage1), int(pso_interval_stage2))
         self.test_every = int(test_every)
+        self.copy_rule = copy_rule
         # Line 2 (spec fix): B starts at -inf, not 0, so all-negative tasks can improve.
         self.B: list[float] = [-math.inf] * self.n
         self.L: list[int] = [0] * self.n
@@ -168,14 +181,22 @@ class TwoStageController:
             self.L[i] = 0
             self.e = i
             # Lines 17-21.
-            if self.B[i] > pop_best:
-                if self.stage == 1:
-                    self.b = i  # line 19
-                elif i != self.b:
-                    # Line 21 (spec): copy i's actor into b and give b that fitness,
-                    # since b now holds that actor. b itself never changes in stage 2.
+            if self.stage == 1:
+                if self.B[i] > pop_best:
+                    self.b = i  # line 19 (stage 1 is the same under both copy rules)
+            elif i != self.b:
+                if self.copy_rule == "population_best":
+                    if self.B[i] > pop_best:
+                        # Line 21 (spec): copy i's actor into b and give b that fitness,
+                        # since b now holds that actor. b itself never changes in stage 2.
+                        copied = True
+                        self.B[self.b] = self.B[i]
+                else:
+                    # own_best (the exploitation-stage prose): i beat its own previous
+                    # best, so its actor goes into b; B[b] keeps the population's best
+                    # fitness, max(B[b], B[i]) (spec, "Ablations").
                     copied = True
-                    self.B[self.b] = self.B[i]
+                    self.B[self.b] = max(self.B[self.b], self.B[i])
         # Lines 22-25: stage 1 trains i, stage 2 trains b; `steps` updates once learning
         # has started (spec: "Gradient updates happen only once the buffer holds
         # learning_starts transitions"; every step goes to the buffer, so its size is t).

@@ -101,6 +101,11 @@ class TERLConfig:
     """Total environment steps between tests of the best individual."""
     test_episodes: int = 5
     """Noise-free episodes per test; their mean is the reported return."""
+    copy_rule: str = "population_best"
+    """When a stage-2 episode of an individual i != b copies i's actor into b:
+    'population_best' (Algorithm 1 line 17: i's new best beats max(B) = B[b]) or
+    'own_best' (the exploitation-stage prose: the episode beats i's own previous best
+    B[i]; then B[b] = max(B[b], B[i])). docs/algorithm.md has both readings."""
 
 
 @dataclass(frozen=True)
@@ -528,6 +533,8 @@ class RunConfig:
 
 
 SCHEDULES = ("sequential", "parallel")
+#: terl.copy_rule: the two readings of the stage-2 copy into b (docs/algorithm.md).
+COPY_RULES = ("population_best", "own_best")
 TD3_PRECISIONS = ("float32", "bf16", "auto")
 ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
 #: Population methods run by the generation loop (terl_ray.core.generations).
@@ -611,6 +618,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         _fail("terl.pop_size", g.pop_size, "use a population of at least 1 (paper: 5)")
     if not (isinstance(g.ratio, (int, float)) and 0.0 <= g.ratio <= 1.0):
         _fail("terl.ratio", g.ratio, "use a ratio in [0, 1] (1.0 = exploration only, 0.0 = exploitation only)")
+    if g.copy_rule not in COPY_RULES:
+        _fail("terl.copy_rule", g.copy_rule, f"choose one of {', '.join(COPY_RULES)}")
     if g.sigma < 0:
         _fail("terl.sigma", g.sigma, "use a non-negative noise fraction (paper: 0.1)")
     if g.test_every < 1:
@@ -913,6 +922,7 @@ __all__ = [
     "ERLRe2Config",
     "PDERLConfig",
     "PDERL_TASK_DEFAULTS",
+    "COPY_RULES",
     "ConfigError",
     "ERLConfig",
     "ERL_TASK_DEFAULTS",

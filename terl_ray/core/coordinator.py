@@ -123,6 +123,7 @@ class Coordinator:
             pso_interval_stage1=cfg.pso.interval_stage1,
             pso_interval_stage2=cfg.pso.interval_stage2,
             test_every=c.test_every,
+            copy_rule=c.copy_rule,
         )
         self.pso_rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x50_53_4F]))
         self.velocities: list[np.ndarray] | None = None  # created at the first PSO update

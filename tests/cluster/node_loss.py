@@ -177,7 +177,8 @@ def main() -> int:
             check_event_log(events, pop_size=cfg.terl.pop_size, total_steps=cfg.total_steps,
                             ratio=cfg.terl.ratio, learning_starts=cfg.td3.learning_starts,
                             pso_intervals=(cfg.pso.interval_stage1, cfg.pso.interval_stage2),
-                            test_every=cfg.terl.test_every, exact_training=True)
+                            test_every=cfg.terl.test_every, exact_training=True,
+                            copy_rule=cfg.terl.copy_rule)
             result["replay_check"] = "ok"
         except AssertionError as exc:
             result["replay_check"] = f"failed: {exc}"

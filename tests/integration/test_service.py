@@ -43,6 +43,7 @@ def check_log(events, cfg, exact):
         pso_intervals=(cfg.pso.interval_stage1, cfg.pso.interval_stage2),
         test_every=cfg.terl.test_every,
         exact_training=exact,
+        copy_rule=cfg.terl.copy_rule,
     )
 
 

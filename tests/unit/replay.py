@@ -8,10 +8,16 @@ nothing from ``terl_ray``, so a bug in the controller cannot hide behind a share
 
 It is plain Python and used by the unit tests and by the Ray integration tests::
 
-    from tests.unit.replay import check_event_log
+    from tests.unit.replay import check_event_log, check_run_log
     summary = check_event_log(events, pop_size=..., total_steps=..., ratio=...,
                               learning_starts=..., pso_intervals=(10_000, 1_000),
-                              test_every=5_000)
+                              test_every=5_000, copy_rule="population_best")
+    summary = check_run_log(events, config)   # every setting from the run's config
+
+Both readings of the stage-2 copy into b (``terl.copy_rule``) are replayed, as the spec's
+"Ablations" section words them: ``population_best`` (the default) copies when i's new best
+exceeds max(B) taken before the evaluation, then B[b] = B[i]; ``own_best`` copies whenever
+i (not b) beats its own previous best B[i], then B[b] = max(B[b], B[i]).
 """
 
 from __future__ import annotations
@@ -22,6 +28,9 @@ from typing import Any, Iterable, Sequence
 #: Event kinds whose content the replay checks; other kinds (checkpoint, restore, ...)
 #: carry no bookkeeping and are skipped.
 CHECKED_KINDS = ("iteration", "evaluation", "pso", "test", "stage")
+
+#: The spec's two readings of the stage-2 copy (written out here, not imported).
+COPY_RULES = ("population_best", "own_best")
 
 
 class ReplayError(AssertionError):
@@ -42,6 +51,7 @@ def check_event_log(
     test_every: int,
     exact_training: bool = True,
     complete: bool = True,
+    copy_rule: str = "population_best",
 ) -> dict:
     """Replay ``events`` against the spec and raise :class:`ReplayError` on any mismatch.
 
@@ -57,11 +67,14 @@ def check_event_log(
             and PSO/test events may come at the end of their iteration (PSO events due in
             one iteration may be merged into one; one test covers all the points due).
         complete: the log covers a whole run (t reached total_steps, final test present).
+        copy_rule: the run's ``terl.copy_rule``, ``population_best`` or ``own_best``.
 
     Returns:
         A summary: counts of iterations, evaluations, PSO updates, tests, copies, updates,
         the final B, L, e, b, t, and the t at which stage 2 began (None if never).
     """
+    if copy_rule not in COPY_RULES:
+        raise ValueError(f"copy_rule must be one of {COPY_RULES}, got {copy_rule!r}")
     n = int(pop_size)
     interval = (int(pso_intervals[0]), int(pso_intervals[1]))
 
@@ -169,14 +182,19 @@ def check_event_log(
                 B[i] = fitness
                 L[i] = 0
                 e = i
-                if B[i] > pop_best:
-                    if stage == 1:
+                if stage == 1:
+                    if B[i] > pop_best:
                         b = i
-                    elif i != b:
+                elif i != b and copy_rule == "population_best":
+                    if B[i] > pop_best:
                         copied = True
                         B[b] = B[i]
+                elif i != b:  # own_best: i beat its own previous best
+                    copied = True
+                    B[b] = max(B[b], B[i])
             # b always holds the population's best fitness (stage 1: b moves to every new
-            # best; stage 2: b receives every new best actor and its fitness).
+            # best; stage 2: b receives every new best actor and its fitness; under
+            # own_best b keeps the larger of its fitness and the copied one).
             assert B[b] == max(B), "replay invariant B[b] == max(B) broken (checker bug)"
             for key, want in (("iteration", iteration), ("slot", slot), ("stage", stage), ("individual", i),
                               ("t", t), ("L", L), ("e", e), ("b", b), ("copied_to_best", copied)):
@@ -266,4 +284,23 @@ def check_event_log(
     return summary
 
 
-__all__ = ["ReplayError", "check_event_log"]
+def check_run_log(events: Iterable[dict], config: Any, exact_training: bool | None = None,
+                  complete: bool = True) -> dict:
+    """:func:`check_event_log` with every setting read from the run's config: a RunConfig,
+    or its dict (``config.yaml`` of a run folder; every section present). A config without ``terl.copy_rule``
+    (written before the field existed) is ``population_best``. ``exact_training`` defaults
+    to the schedule's: strict for ``sequential``, relaxed for ``parallel``."""
+    if not isinstance(config, dict):  # a RunConfig: its fields as a dict, without importing terl_ray
+        config = {k: (vars(v) if hasattr(v, "__dataclass_fields__") else v) for k, v in vars(config).items()}
+    terl, td3, pso = config["terl"], config["td3"], config["pso"]
+    if exact_training is None:
+        exact_training = config["schedule"] == "sequential"
+    return check_event_log(
+        events, pop_size=terl["pop_size"], total_steps=config["total_steps"], ratio=terl["ratio"],
+        learning_starts=td3["learning_starts"], pso_intervals=(pso["interval_stage1"], pso["interval_stage2"]),
+        test_every=terl["test_every"], exact_training=exact_training, complete=complete,
+        copy_rule=terl.get("copy_rule", "population_best"),
+    )
+
+
+__all__ = ["COPY_RULES", "ReplayError", "check_event_log", "check_run_log"]

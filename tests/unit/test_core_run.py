@@ -48,7 +48,7 @@ def replay(events, cfg, exact=True, complete=True):
     return check_event_log(
         events, cfg.terl.pop_size, cfg.total_steps, cfg.terl.ratio, cfg.td3.learning_starts,
         (cfg.pso.interval_stage1, cfg.pso.interval_stage2), cfg.terl.test_every,
-        exact_training=exact, complete=complete,
+        exact_training=exact, complete=complete, copy_rule=cfg.terl.copy_rule,
     )
 
 
