@@ -10,6 +10,9 @@ runs before it calls a gap between TERL and TD3 a result (docs/reproduction.md):
     from terl_ray.analysis.diagnostics import run_diagnostics, diagnostics_table
     run_diagnostics("results/mujoco-300k/Hopper-v5/terl-s0")["copies"]
     diagnostics_table("results/mujoco-300k")          # one row per TERL / TD3 run
+    copy_rule_table("results/mujoco-300k")            # copies into b under each copy rule
+
+or ``python -m terl_ray.analysis.diagnostics --copies results/mujoco-300k``.
 
 Counts are of the records as logged: a run resumed from a checkpoint has its log cut back
 to the checkpoint first (:func:`terl_ray.core.outputs.truncate_events`), so nothing is
@@ -24,8 +27,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import yaml
 
 from terl_ray.analysis.results import _run_dirs, run_info
+from terl_ray.core.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
 
 #: The algorithms whose event log has Algorithm 1's records (TD3 is TERL with n = 1).
 ALGORITHMS = ("terl", "td3")
@@ -130,6 +135,83 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
     }
 
 
+
+
+def copy_counts(events: list[dict], copy_rule: str = "population_best") -> dict[str, Any]:
+    """How many stage-2 copies into b each copy rule makes on one TERL event log.
+
+    Replays the logged evaluations (individual, fitness, stage, b) with B starting at -inf.
+    Both rules leave B, e, b and index_list the same (under either one B[b] stays max(B)),
+    so on a given sequence of episodes they differ only in ``copied_to_best``:
+    ``population_best`` copies when an explorer's new best beats max(B) taken before the
+    episode, ``own_best`` whenever an explorer (i != b) beats its own previous best B[i].
+    The counts are the decisions each rule takes on *these* episodes; a run under the
+    other rule would, after its first different copy, have different actors and episodes.
+
+    ``copy_rule`` is the rule the run used: its count must equal the logged
+    ``copied_to_best`` flags and the replayed B must equal the logged B, else ValueError
+    (the log is not a TERL log of that rule). Returns ``population_best``, ``own_best``
+    (counts), ``logged`` (copies the log records), ``first_t`` (per rule, the t of its
+    first copy or None) and ``stage2_evaluations`` (explorer and b episodes of stage 2).
+    """
+    if copy_rule not in COPY_RULES:
+        raise ValueError(f"copy_rule must be one of {', '.join(COPY_RULES)}, got {copy_rule!r}")
+    B: list[float] | None = None
+    counts = {r: 0 for r in COPY_RULES}
+    first: dict[str, int | None] = {r: None for r in COPY_RULES}
+    logged = stage2 = 0
+    for k, rec in enumerate(events):
+        if rec.get("kind") != "evaluation":
+            continue
+        i, f, b, stage = int(rec["individual"]), float(rec["fitness"]), int(rec["b"]), int(rec["stage"])
+        if B is None:
+            B = [-math.inf] * len(rec["B"])
+        pop_best = max(B)
+        decide = {r: False for r in COPY_RULES}
+        if f > B[i]:
+            B[i] = f
+            if stage == 2 and i != b:
+                decide["population_best"] = f > pop_best
+                decide["own_best"] = True
+                B[b] = max(B[b], f)
+        stage2 += stage == 2
+        for r in COPY_RULES:
+            if decide[r]:
+                counts[r] += 1
+                if first[r] is None:
+                    first[r] = int(rec["t"])
+        logged += bool(rec.get("copied_to_best"))
+        if bool(rec.get("copied_to_best")) != decide[copy_rule]:
+            raise ValueError(f"evaluation record #{k} (t={rec['t']}): copied_to_best = {rec.get('copied_to_best')}, "
+                             f"but {copy_rule} says {decide[copy_rule]}: not a {copy_rule} TERL log")
+        got = [-math.inf if x is None else float(x) for x in rec["B"]]
+        if got != B:
+            raise ValueError(f"evaluation record #{k} (t={rec['t']}): B = {rec['B']}, the replay says {B}")
+    return {**counts, "logged": logged, "first_t": first, "stage2_evaluations": stage2}
+
+
+def copy_rule_table(*paths: str | Path) -> pd.DataFrame:
+    """:func:`copy_counts` of every TERL run under ``paths`` (run or experiment folders):
+    env, seed, the run's own rule, copies logged, copies under each rule, run_dir."""
+    from terl_ray.core.outputs import events_path, read_events
+
+    rows = []
+    for r in _run_dirs(paths):
+        info = run_info(r)
+        ev_path = events_path(Path(r))
+        if info["algorithm"] != "terl" or ev_path is None:
+            continue
+        cfg = yaml.safe_load((Path(r) / "config.yaml").read_text()) or {}
+        rule = (cfg.get("terl") or {}).get("copy_rule", "population_best")
+        c = copy_counts(read_events(ev_path), rule)
+        rows.append({"env": info["env"], "seed": info["seed"], "variant": info["variant"], "copy_rule": rule,
+                     "logged": c["logged"], "population_best": c["population_best"], "own_best": c["own_best"],
+                     "run_dir": str(r)})
+    cols = ["env", "seed", "variant", "copy_rule", "logged", "population_best", "own_best", "run_dir"]
+    df = pd.DataFrame(rows, columns=cols)
+    return df.sort_values(["env", "variant", "seed"], kind="stable").reset_index(drop=True) if len(df) else df
+
+
 def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
     """:func:`run_diagnostics` of every TERL/TD3 run under ``paths`` (run or experiment
     folders), one row per run, sorted by environment, algorithm and seed; empty (with
@@ -172,4 +254,30 @@ def markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["ALGORITHMS", "COLUMNS", "diagnostics_table", "markdown", "run_diagnostics"]
+__all__ = ["ALGORITHMS", "COLUMNS", "COPY_RULES", "copy_counts", "copy_rule_table", "diagnostics_table", "main", "markdown",
+           "run_diagnostics"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m terl_ray.analysis.diagnostics",
+                                description="What TERL/TD3 event logs say (Markdown to stdout).")
+    p.add_argument("paths", nargs="+", help="run folders or folders of runs")
+    p.add_argument("--copies", action="store_true",
+                   help="the copies into b each terl.copy_rule makes on each TERL log, instead of the diagnostics")
+    args = p.parse_args(argv)
+    if args.copies:
+        df = copy_rule_table(*args.paths)
+        print("| environment | variant | seed | run's rule | copies logged | population_best | own_best |")
+        print("|---|---|---:|---|---:|---:|---:|")
+        for row in df.itertuples():
+            print(f"| {row.env} | {row.variant} | {row.seed} | {row.copy_rule} | {row.logged} | "
+                  f"{row.population_best} | {row.own_best} |")
+    else:
+        print(markdown(diagnostics_table(*args.paths)), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
