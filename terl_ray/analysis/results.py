@@ -13,7 +13,8 @@ The tidy frame has one row per test of the tested individual:
     algorithm    config ``algo``: 'terl', 'td3', 'erl', 'cemrl', 'pderl', 'erl-re2', 'ppo', 'sac', ...
     variant      'terl' (default ratio 0.25), 'ratio=<r>' (other ratios),
                  'exploration-only' (ratio 1.0), 'exploitation-only' (ratio 0.0);
-                 the algorithm's name for every other algorithm
+                 with ``terl.copy_rule: own_best`` 'own-best' (ratio 0.25), else the
+                 ratio's label + '+own-best'; the algorithm's name for every other algorithm
     env, seed    from ``config.yaml`` (``summary.json`` where the config lacks them)
     t            environment steps (all individuals) at the test
     stage        1 or 2, the controller's stage at the test
@@ -109,10 +110,18 @@ def find_run_dirs(path: str | Path) -> list[Path]:
 # --------------------------------------------------------------------------- one run
 
 
-def variant_name(algo: str, ratio: float | None) -> str:
+def variant_name(algo: str, ratio: float | None, copy_rule: str | None = None) -> str:
     """The variant label of a run: see the module docstring."""
     if algo != "terl":
         return str(algo)
+    base = _ratio_label(ratio)
+    if copy_rule in (None, "population_best"):
+        return base
+    rule = str(copy_rule).replace("_", "-")
+    return rule if base == "terl" else f"{base}+{rule}"
+
+
+def _ratio_label(ratio: float | None) -> str:
     if ratio is None or (isinstance(ratio, float) and math.isnan(ratio)):
         return "terl"
     r = float(ratio)
@@ -182,7 +191,7 @@ def run_info(run_dir: str | Path) -> dict[str, Any]:
     return {
         "run_dir": str(p),
         "algorithm": str(algo),
-        "variant": variant_name(str(algo), None if ratio is None else float(ratio)),
+        "variant": variant_name(str(algo), None if ratio is None else float(ratio), terl.get("copy_rule")),
         "env": str(cfg.get("env", summary.get("env", "unknown"))),
         "seed": None if seed is None else int(seed),
         "pop_size": np.nan if pop is None else float(pop),

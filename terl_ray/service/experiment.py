@@ -9,6 +9,9 @@ A grid file is::
     grid:                           # dotted RunConfig fields -> lists; trials = product
       env: [HalfCheetah-v5, Hopper-v5]
       seed: [0, 1, 2, 3, 4]
+    variants:                       # optional: named sets of dotted fields over base;
+      exploration-only: {terl.ratio: 1.0}      # trials = grid product x variants
+      own-best: {terl.copy_rule: own_best}
     smoke:                          # optional: what --smoke changes (default: SMOKE)
       total_steps: 3000
     tune:                           # optional: how Tune runs the grid
@@ -17,18 +20,28 @@ A grid file is::
 
 Every trial's config is built and validated before any trial starts, so an unknown field
 or a bad value anywhere in the grid fails at once, naming the trial and the field.
+
+``variants`` serve grids that are not a product (the paper's ablations change one field
+each: ratio 1.0, ratio 0.0, the copy rule). A variant's fields are set after ``base`` and
+before ``grid`` (a field may not be in both); trials are ordered as the grid's product
+with the variants varying fastest, so a partly run grid has every variant of its first
+combinations. A variant's name is what :func:`terl_ray.service.tune.export_results` calls the
+trial's result folder (``<variant>-s<seed>``). Without ``variants`` that name is the
+results table's variant label (:func:`terl_ray.analysis.results.variant_name`: ``terl``,
+``td3``, ``exploration-only``, ...), as in the studies' ``results/<study>/<env>/<name>-s<seed>``.
 """
 
 from __future__ import annotations
 
+import copy
 import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from terl_ray.core.config import ConfigError, RunConfig, load_yaml, merge, run_config, to_dict
+from terl_ray.core.config import ConfigError, RunConfig, load_yaml, run_config, to_dict
 
-TOP_KEYS = {"name", "description", "base", "grid", "smoke", "tune"}
+TOP_KEYS = {"name", "description", "base", "grid", "variants", "smoke", "tune"}
 TUNE_KEYS = {"max_concurrent_trials", "cpus_per_individual", "cpus_driver", "storage_path", "num_to_keep"}
 
 #: What ``--smoke`` does to any grid: a short budget, small nets, checkpoints and tests
@@ -54,14 +67,36 @@ class Experiment:
     trials: list[RunConfig]
     tune: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    variants: list[str | None] = field(default_factory=list)
+    """Per trial (same order as ``trials``): the name of its entry in the file's
+    ``variants``, or None for a grid without them."""
 
     def trial_names(self) -> list[str]:
         return [trial_name(c) for c in self.trials]
 
+    def result_names(self) -> list[str]:
+        """Per trial: ``<variant>-s<seed>``, its folder under ``<results>/<env>/``."""
+        return [result_name(c, v) for c, v in zip(self.trials, self.variants or [None] * len(self.trials))]
+
 
 def trial_name(cfg: RunConfig) -> str:
-    variant = "" if cfg.algo != "terl" or cfg.terl.ratio == 0.25 else f"-r{cfg.terl.ratio:g}"
+    """The trial's (and its Tune folder's) name: algo, the ratio and copy rule where they
+    are not the defaults, env, seed."""
+    variant = ""
+    if cfg.algo == "terl":
+        variant = "" if cfg.terl.ratio == 0.25 else f"-r{cfg.terl.ratio:g}"
+        variant += "" if cfg.terl.copy_rule == "population_best" else "-own"
     return f"{cfg.algo}{variant}-{cfg.env}-s{cfg.seed}"
+
+
+def result_name(cfg: RunConfig, variant: str | None = None) -> str:
+    """``<variant>-s<seed>``: the grid's variant name, else the results' variant label."""
+    from terl_ray.analysis.results import variant_name
+
+    if variant is None:
+        variant = variant_name(cfg.algo, cfg.terl.ratio if cfg.algo == "terl" else None,
+                               cfg.terl.copy_rule if cfg.algo == "terl" else None)
+    return f"{variant}-s{cfg.seed}"
 
 
 def _set_dotted(d: dict, key: str, value: Any) -> None:
@@ -85,8 +120,16 @@ def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
     base = data.get("base") or {}
     grid = data.get("grid") or {}
     tune_opts = data.get("tune") or {}
+    variants = data.get("variants")
     if not isinstance(base, dict) or not isinstance(grid, dict) or not isinstance(tune_opts, dict):
         raise ConfigError(f"{where}: base, grid and tune must be mappings")
+    if variants is not None and (not isinstance(variants, dict) or not variants
+                                 or not all(isinstance(v, dict) for v in variants.values())):
+        raise ConfigError(f"{where}: variants must map names to mappings of dotted fields, "
+                          "e.g. variants: {own-best: {terl.copy_rule: own_best}}")
+    for vname in variants or {}:
+        if not isinstance(vname, str) or not vname or "/" in vname or vname.strip() != vname:
+            raise ConfigError(f"{where}: variant name {vname!r} must be a plain folder name (no '/', no spaces around)")
     bad = sorted(set(tune_opts) - TUNE_KEYS)
     if bad:
         raise ConfigError(f"{where}: unknown tune option {bad[0]!r}: valid are {', '.join(sorted(TUNE_KEYS))}")
@@ -97,26 +140,40 @@ def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
     if not isinstance(smoke_over, dict):
         raise ConfigError(f"{where}: smoke must be a mapping of dotted fields to values")
     keys = list(grid)
-    trials = []
+    trials, trial_variants = [], []
+    for vname, vfields in (variants or {}).items():
+        overlap = sorted(set(vfields) & set(keys))
+        if overlap:
+            raise ConfigError(f"{where}: variant {vname!r} sets {overlap[0]}, which grid also sets: set it in one place")
     for combo in itertools.product(*(grid[k] for k in keys)):
-        d = merge({}, base)
-        for k, v in zip(keys, combo):
-            _set_dotted(d, k, v)
-        if smoke:
-            for k, v in {**SMOKE, **smoke_over}.items():
+        for vname, vfields in (variants or {None: {}}).items():  # variants vary fastest
+            d = copy.deepcopy(base)  # _set_dotted writes into nested sections: never into base's
+            for k, v in vfields.items():
                 _set_dotted(d, k, v)
-        label = ", ".join(f"{k}={v}" for k, v in zip(keys, combo)) or "the base config"
-        try:
-            cfg = run_config(d)
-        except ConfigError as exc:
-            raise ConfigError(f"{where}: trial with {label}: {exc}") from None
-        if cfg.algo == "td3":
-            cfg = run_config(to_dict(cfg), **{"terl.pop_size": 1, "terl.ratio": 1.0})
-        trials.append(cfg)
+            for k, v in zip(keys, combo):
+                _set_dotted(d, k, v)
+            if smoke:
+                for k, v in {**SMOKE, **smoke_over}.items():
+                    _set_dotted(d, k, v)
+            label = ", ".join(([f"variant {vname}"] if vname else []) + [f"{k}={v}" for k, v in zip(keys, combo)])
+            try:
+                cfg = run_config(d)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: trial with {label or 'the base config'}: {exc}") from None
+            if cfg.algo == "td3":
+                cfg = run_config(to_dict(cfg), **{"terl.pop_size": 1, "terl.ratio": 1.0})
+            trials.append(cfg)
+            trial_variants.append(vname)
     names = [trial_name(c) for c in trials]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ConfigError(f"{where}: trials {sorted(dup)[0]!r} appear twice: give them a different seed or field")
     name = str(data.get("name") or path.stem) + ("-smoke" if smoke else "")
-    return Experiment(name=name, description=str(data.get("description", "")), trials=trials,
-                      tune=dict(tune_opts), source=str(path))
+    exp = Experiment(name=name, description=str(data.get("description", "")), trials=trials,
+                     tune=dict(tune_opts), source=str(path), variants=trial_variants)
+    results = [(c.env, r) for c, r in zip(trials, exp.result_names())]
+    dup = {r for r in results if results.count(r) > 1}
+    if dup:
+        env, r = sorted(dup)[0]
+        raise ConfigError(f"{where}: two trials would export to {env}/{r}: name them apart with variants")
+    return exp

@@ -11,13 +11,27 @@ The trial folder holds our run files (``config.yaml``, ``events.jsonl``, ``tests
 (``result.json``, ``progress.csv``, TensorBoard ``events.out.tfevents.*``, Tune's
 ``checkpoint_*``). A metric dict is reported at every test (every ``terl.test_every``
 steps), with a Tune checkpoint attached whenever the run wrote one (every
-``checkpoint_every`` steps); an interrupted experiment resumes from those.
+``checkpoint_every`` steps); an interrupted experiment resumes from those
+(``--resume``: finished trials stay finished, unfinished and errored ones continue from
+their latest Tune checkpoint). Each trial also writes ``commit.txt``: the commit of the
+tree that started it, then one line per start and the finish.
+
+``--export DIR`` runs nothing: it copies every finished trial's small files into
+``DIR/<env>/<variant>-s<seed>/`` (``config.yaml``, ``tests.csv``, ``summary.json``, the
+event log gzipped as ``events.jsonl.gz``, ``learning_curve.png``, ``commit.txt``), the
+layout of the studies' ``results/`` folders (:func:`export_results`).
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
+import json
+import os
+import shutil
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
@@ -41,10 +55,112 @@ def terl_trainable(config: dict) -> None:
     resume_from, kept = restore_trial(run_dir, "coordinator.json")
     pg = ray.util.get_current_placement_group()
     scheduling = PlacementGroupSchedulingStrategy(pg, placement_group_capture_child_tasks=True) if pg else None
+    note_commit(run_dir, "started")
     summary = execute(Prepared(cfg, run_dir, resume_from, kept), progress=False,
                       on_events=trial_reporter(), scheduling=scheduling)
     if summary is None:
         raise RuntimeError("the run was stopped before it finished")
+    note_commit(run_dir, "finished")
+
+
+def source_commit() -> str:
+    """The commit of the tree ``terl_ray`` is imported from, ``+dirty`` when terl_ray/ has
+    uncommitted changes, or ``unknown`` outside a git checkout."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=30, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "terl_ray"],
+                               capture_output=True, text=True, timeout=30, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "") if head else "unknown"
+
+
+def note_commit(run_dir: Path, what: str) -> None:
+    """Append to the trial's ``commit.txt`` (first line: the commit that started it; then
+    one line per start and the finish, with the time and the load, as the study script
+    writes it). A start from another commit says so on its line."""
+    path = Path(run_dir) / "commit.txt"
+    commit = source_commit()
+    first = path.read_text().splitlines()[0] if path.is_file() and path.stat().st_size else None
+    try:
+        load = " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        load = "unknown"
+    line = f"{what} {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}, load {load}"
+    if first is not None and commit != first:
+        line += f", commit {commit}"
+    with open(path, "a") as fh:
+        if first is None:
+            fh.write(commit + "\n")
+        fh.write(line + "\n")
+
+
+# --------------------------------------------------------------------------- export
+
+#: The files of a finished trial that :func:`export_results` copies (the event log goes
+#: gzipped; the optional ones are copied where they exist).
+EXPORT_FILES = ("config.yaml", "tests.csv", "summary.json")
+EXPORT_OPTIONAL = ("learning_curve.png", "commit.txt")
+
+
+def _same_run(trial_cfg: RunConfig, grid_cfg: RunConfig) -> bool:
+    """The trial ran the grid's config (where it runs, ``resources``, may differ)."""
+    a, b = to_dict(trial_cfg), to_dict(grid_cfg)
+    a.pop("resources"), b.pop("resources")
+    return a == b
+
+
+def export_results(exp: Experiment, exp_dir: str | Path, dest: str | Path) -> dict[str, list[str]]:
+    """Copy every finished trial of ``exp`` (run under ``exp_dir``) to
+    ``dest/<env>/<variant>-s<seed>/``: config.yaml, tests.csv, summary.json, the event log
+    as events.jsonl.gz, and learning_curve.png and commit.txt where the trial has them.
+
+    A trial is finished when its folder holds a summary.json that does not say the run
+    stopped. Raises ConfigError, before copying anything, when a trial folder's config is
+    not the grid's (the grid file changed since the experiment started) or a result
+    folder already holds a different run. Returns the trials by what happened to them:
+    ``exported``, ``unchanged`` (already there, identical), ``unfinished`` (no result yet).
+    """
+    from terl_ray.core.config import load_yaml
+
+    exp_dir, dest = Path(exp_dir), Path(dest)
+    if not exp_dir.is_dir():
+        raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
+    plan, out = [], {"exported": [], "unchanged": [], "unfinished": []}
+    for cfg, rname in zip(exp.trials, exp.result_names()):
+        src, dst = exp_dir / trial_name(cfg), dest / cfg.env / rname
+        summary = src / "summary.json"
+        if not summary.is_file() or json.loads(summary.read_text()).get("stopped"):
+            out["unfinished"].append(trial_name(cfg))
+            continue
+        ran = validate(from_dict(RunConfig, load_yaml(src / "config.yaml")))
+        if not _same_run(ran, cfg):
+            raise ConfigError(f"--export: {src}/config.yaml is not the grid's config for {trial_name(cfg)}: "
+                              "the grid file changed since the experiment ran")
+        if (dst / "summary.json").is_file():
+            if (dst / "summary.json").read_bytes() == summary.read_bytes():
+                out["unchanged"].append(f"{cfg.env}/{rname}")
+                continue
+            raise ConfigError(f"--export: {dst} already holds another run (its summary.json differs): "
+                              "move it away or export elsewhere")
+        plan.append((src, dst, f"{cfg.env}/{rname}"))
+    for src, dst, label in plan:
+        tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for name in EXPORT_FILES:
+            shutil.copy2(src / name, tmp / name)
+        for name in EXPORT_OPTIONAL:
+            if (src / name).is_file():
+                shutil.copy2(src / name, tmp / name)
+        with open(src / "events.jsonl", "rb") as fin, gzip.GzipFile(tmp / "events.jsonl.gz", "wb", 9, mtime=0) as fout:
+            shutil.copyfileobj(fin, fout)
+        shutil.rmtree(dst, ignore_errors=True)  # a partial folder of an earlier export (no summary.json)
+        os.replace(tmp, dst)
+        out["exported"].append(label)
+    return out
 
 
 # --------------------------------------------------------------------------- CLI
@@ -59,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray address ('auto' joins a cluster; default $RAY_ADDRESS, else local)")
     p.add_argument("--num-cpus", type=int, default=2, help="CPUs of the local Ray (default 2)")
     p.add_argument("--dry-run", action="store_true", help="validate and list the trials, run nothing")
+    p.add_argument("--export", metavar="DIR", default=None,
+                   help="run nothing: copy the finished trials' result files to DIR/<env>/<variant>-s<seed>/")
     return p
 
 
@@ -78,6 +196,12 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
     exp.trials = trials
     storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).resolve()
     exp_dir = storage / exp.name
+    if args.export is not None:
+        if args.resume or args.dry_run:
+            raise ConfigError("--export runs nothing: drop --resume/--dry-run")
+        if not exp_dir.is_dir():
+            raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
+        return args, exp, storage
     if args.resume and not exp_dir.is_dir():
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
     if not args.resume and exp_dir.exists() and any(exp_dir.iterdir()):
@@ -175,8 +299,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.dry_run:
         print(f"{exp.name}: {len(exp.trials)} trials -> {storage / exp.name}")
-        for c in exp.trials:
-            print(f"  {trial_name(c)}  total_steps={c.total_steps}")
+        for c, r in zip(exp.trials, exp.result_names()):
+            print(f"  {trial_name(c)}  total_steps={c.total_steps}  exports to {c.env}/{r}")
+        return 0
+    if args.export is not None:
+        try:
+            done = export_results(exp, storage / exp.name, args.export)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{exp.name}: {len(done['exported'])} exported, {len(done['unchanged'])} already there, "
+              f"{len(done['unfinished'])} not finished -> {args.export}")
+        for k in ("exported", "unfinished"):
+            for name in done[k]:
+                print(f"  {k}: {name}")
         return 0
     import ray
 

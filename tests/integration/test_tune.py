@@ -129,3 +129,45 @@ def test_interrupted_grid_resumes_without_starting_over(tmp_path):
         resumed = [e for e in events if e["kind"] == "resumed"]
         assert resumed and resumed[0]["t"] > 0, f"{d.name} started over from zero"
         assert [e["t"] for e in events if e["kind"] == "iteration"][0] == 0
+
+
+def test_variants_grid_runs_exports_and_replays(ray_session, tmp_path):
+    """A tiny grid with variants (exploitation only, own_best) through Tune, then
+    --export: the study layout, and each exported log replays under its own config."""
+    import gzip
+
+    import yaml
+
+    from terl_ray.service.tune import main, prepare, run_experiment
+    from tests.unit.replay import check_run_log
+
+    grid = tmp_path / "tiny.yaml"
+    grid.write_text(
+        "name: tiny_variants\n"
+        "base:\n"
+        "  env: Pendulum-v1\n  total_steps: 1200\n  checkpoint_every: 600\n  schedule: sequential\n"
+        "  td3: {learning_starts: 400, hidden_sizes: [32, 32], batch_size: 32, buffer_capacity: 100000}\n"
+        "  terl: {pop_size: 2, test_every: 600, test_episodes: 1}\n"
+        "  resources: {cpus_per_individual: 0.45}\n"
+        "grid:\n  seed: [0]\n"
+        "variants:\n  exploitation-only: {terl.ratio: 0.0}\n  own-best: {terl.copy_rule: own_best}\n"
+        "tune:\n  max_concurrent_trials: 2\n")
+    storage = tmp_path / "storage"
+    args, exp, storage = prepare([str(grid), "--storage", str(storage)])
+    results = run_experiment(args, exp, storage)
+    assert len(results) == 2 and not any(r.error for r in results)
+    dest = tmp_path / "results"
+    assert main([str(grid), "--storage", str(storage), "--export", str(dest)]) == 0
+    for variant, (ratio, rule) in {"exploitation-only": (0.0, "population_best"),
+                                   "own-best": (0.25, "own_best")}.items():
+        out = dest / "Pendulum-v1" / f"{variant}-s0"
+        names = {p.name for p in out.iterdir()}
+        assert {"config.yaml", "tests.csv", "summary.json", "events.jsonl.gz", "commit.txt"} <= names
+        cfg = yaml.safe_load((out / "config.yaml").read_text())
+        assert (cfg["terl"]["ratio"], cfg["terl"]["copy_rule"]) == (ratio, rule)
+        with gzip.open(out / "events.jsonl.gz", "rt") as fh:
+            events = [json.loads(line) for line in fh if line.strip()]
+        s = check_run_log(events, cfg)
+        assert s["t"] >= 1200 and (s["stage2_t"] == 0) == (ratio == 0.0)
+        commit = (out / "commit.txt").read_text().splitlines()
+        assert commit[1].startswith("started ") and commit[-1].startswith("finished ")
