@@ -414,3 +414,44 @@ def test_bad_variants_fail_before_any_trial(tmp_path):
     bad.write_text(TINY_GRID.split("variants:")[0] + "variants: [1, 2]\n")
     with pytest.raises(ConfigError, match="variants must map names to mappings"):
         load_experiment(bad)
+
+
+def test_export_of_real_in_process_trials_replays(tmp_path):
+    """The tiny grid's two trials run in this process (no Ray) into the folders Tune would
+    give them, then exported: the study layout, and each exported log replays under the
+    rule and ratio of its own config.yaml."""
+    import gzip
+    import json
+
+    import yaml
+
+    from terl_ray.run import Prepared, execute
+    from terl_ray.service.experiment import load_experiment, trial_name
+    from terl_ray.service.tune import export_results, note_commit
+
+    grid = tmp_path / "tiny.yaml"
+    grid.write_text(TINY_GRID)
+    exp = load_experiment(grid)
+    exp_dir = tmp_path / "storage" / exp.name
+    for cfg in exp.trials:
+        run_dir = exp_dir / trial_name(cfg)
+        run_dir.mkdir(parents=True)
+        note_commit(run_dir, "started")
+        assert execute(Prepared(cfg, run_dir, None, 0), progress=None, local=True, quiet=True) is not None
+        note_commit(run_dir, "finished")
+    dest = tmp_path / "results"
+    assert sorted(export_results(exp, exp_dir, dest)["exported"]) == ["Pendulum-v1/exploitation-only-s0",
+                                                                       "Pendulum-v1/own-best-s0"]
+    for variant, (ratio, rule) in {"exploitation-only": (0.0, "population_best"),
+                                   "own-best": (0.25, "own_best")}.items():
+        out = dest / "Pendulum-v1" / f"{variant}-s0"
+        assert {"config.yaml", "tests.csv", "summary.json", "events.jsonl.gz", "commit.txt"} <= {
+            p.name for p in out.iterdir()}
+        cfg = yaml.safe_load((out / "config.yaml").read_text())
+        assert (cfg["terl"]["ratio"], cfg["terl"]["copy_rule"]) == (ratio, rule)
+        with gzip.open(out / "events.jsonl.gz", "rt") as fh:
+            events = [json.loads(line) for line in fh if line.strip()]
+        s = check_run_log(events, cfg)
+        assert s["t"] >= 800 and (s["stage2_t"] == 0) == (ratio == 0.0)
+        commit = (out / "commit.txt").read_text().splitlines()
+        assert len(commit[0]) >= 7 and commit[1].startswith("started ") and commit[-1].startswith("finished ")
