@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from terl_ray.core.config import RunConfig, cemrl_settings
+from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
 
 Event = dict[str, Any]
@@ -134,7 +135,24 @@ class CEMRL:
             trained = list(range(n_grad))
         actor_steps_used = self.actor_steps if trained else 0
         members = [v.astype(np.float32) for v in x]
-        res = ops.rollouts([ops.rollout(i, int(s["n_episodes"]), 0.0, members[i]) for i in range(self.n)])
+        try:
+            res = ops.rollouts([ops.rollout(i, int(s["n_episodes"]), 0.0, members[i]) for i in range(self.n)])
+        except BudgetReached as stop:
+            # The budget stopped the evaluation: mu and cov are not refit on a partial
+            # population (sepCEM.tell ranks all of it), so mu stays what it was.
+            part = stop.results
+            rec = {
+                "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": ops.t,
+                "cut_by_budget": True, "episodes_skipped": stop.skipped,
+                "fitness": [float(r["fitness"]) if r is not None and r["complete"] else None for r in part],
+                "member_steps": [int(r["steps"]) if r is not None else 0 for r in part],
+                "member_returns": [r["returns"] if r is not None else [] for r in part],
+                "n_episodes": int(s["n_episodes"]), "trained": trained, "critic_steps_each": critic_steps,
+                "actor_steps_each": actor_steps_used, "sampled_digests": sampled,
+                "member_digests": [digest(v) for v in members], "mu_digest": digest(self.mu.astype(np.float32)),
+            }
+            self.generation += 1
+            return rec
         fitness = [float(r["fitness"]) for r in res]
         old_mu = self.mu
         fit = sepcem_refit(x, fitness, self.mu, self.damp, float(s["damp_limit"]), float(s["damp_tau"]),
@@ -159,7 +177,8 @@ class CEMRL:
         return rec
 
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
-        """What the tests run: the mean actor mu (individual -1: no member)."""
+        """What the tests run: the mean actor mu (individual -1: no member); after a
+        generation cut by the budget, mu as the last complete generation refit it."""
         return [("mu", -1, self.mu.astype(np.float32))]
 
     # ------------------------------------------------------------------ checkpoints

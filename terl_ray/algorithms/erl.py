@@ -46,7 +46,8 @@ from typing import Any
 import numpy as np
 
 from terl_ray.core.config import RunConfig, erl_settings
-from terl_ray.algorithms.operators import MutationParams, digest, ssne_epoch
+from terl_ray.core.errors import BudgetReached
+from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
 
 Event = dict[str, Any]
 
@@ -103,7 +104,10 @@ class ERL:
         before = [digest(x) for x in self.pop]
         jobs = [ops.rollout(i, s["num_evals"], 0.0, self.pop[i]) for i in range(self.k)]
         jobs.append(ops.rollout(self.rl, 1, s["rl_sigma"], None))
-        res = ops.rollouts(jobs)
+        try:
+            res = ops.rollouts(jobs)
+        except BudgetReached as stop:
+            return self._cut(stop, t0, before, ops.t)
         ea, rl = res[: self.k], res[self.k]
         fitness = [float(r["fitness"]) for r in ea]
         self.num_games += self.k * s["num_evals"] + 1
@@ -139,9 +143,34 @@ class ERL:
         self.generation += 1
         return rec
 
+    def _cut(self, stop: BudgetReached, t0: int, before: list[str], t: int) -> Event:
+        """The generation the budget stopped during its evaluation: the episodes played
+        are recorded, the champion is :func:`~terl_ray.algorithms.operators.cut_champion`'s,
+        and nothing else runs (no epoch, training or injection)."""
+        ea, rl = stop.results[: self.k], stop.results[self.k]
+        fitness = [float(r["fitness"]) if r is not None and r["complete"] else None for r in ea]
+        partial = [float(r["fitness"]) if r is not None else None for r in ea]
+        champ, source = cut_champion(fitness, partial, self.champion_index)
+        if source != "previous":
+            self.champion, self.champion_index = self.pop[champ].copy(), champ
+        self.num_games += sum(int(r["episodes"]) for r in stop.results if r is not None)
+        rec = {
+            "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": t,
+            "cut_by_budget": True, "episodes_skipped": stop.skipped, "fitness": fitness,
+            "member_steps": [int(r["steps"]) if r is not None else 0 for r in ea],
+            "member_returns": [r["returns"] if r is not None else [] for r in ea], "num_evals": self.settings["num_evals"],
+            "rl": None if rl is None else {"individual": self.rl, "fitness": float(rl["fitness"]),
+                                           "steps": int(rl["steps"])},
+            "num_games": self.num_games, "champion": int(self.champion_index), "champion_from": source,
+            "digests_before": before,
+        }
+        self.generation += 1
+        return rec
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the fittest EA actor of the last generation (its weights
-        as they were evaluated)."""
+        as they were evaluated); after a generation cut by the budget, the champion
+        :func:`~terl_ray.algorithms.operators.cut_champion` says."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
         return [("champion", int(self.champion_index), self.champion)]

@@ -57,7 +57,8 @@ import numpy as np
 
 from terl_ray.core.config import RunConfig, erl_re2_settings
 from terl_ray.core.envs import check_env
-from terl_ray.algorithms.operators import (HeadMutationParams, digest, head_layout, linear_init,
+from terl_ray.core.errors import BudgetReached
+from terl_ray.algorithms.operators import (HeadMutationParams, cut_champion, digest, head_layout, linear_init,
                                            pderl_replace_index, re2_crossover, re2_mutate, ssne_epoch)
 
 Event = dict[str, Any]
@@ -138,7 +139,10 @@ class ERLRe2:
         rl_random = self.rl_frames < init
         jobs.append(ops.rollout(self.rl, 1, 0.0 if rl_random else float(s["rl_sigma"]), None,
                                 random_actions=rl_random))
-        res = ops.rollouts(jobs)
+        try:
+            res = ops.rollouts(jobs)
+        except BudgetReached as stop:
+            return self._cut(stop, ops, mode, encoder, t0, before)
         ea, rl = res[:-1], res[-1]
         self.rl_frames += int(rl["steps"])
         boot: list[float | None] = [None] * k
@@ -193,8 +197,57 @@ class ERLRe2:
         self.generation += 1
         return rec
 
+    def _cut(self, stop: BudgetReached, ops: Any, mode: str, encoder: np.ndarray, t0: int, before: list[str]) -> Event:
+        """The generation the budget stopped during the EA's evaluation (a warm-up
+        generation, one RL episode, is never cut): the fitness of every head evaluated in
+        full (a short rollout's with its bootstrap), the champion of
+        :func:`~terl_ray.algorithms.operators.cut_champion`, and nothing else (no epoch,
+        training or injection)."""
+        s, k = self.settings, self.k
+        ea, rl = stop.results[:k], stop.results[k]
+        if rl is not None:
+            self.rl_frames += int(rl["steps"])
+        done = [r is not None and r["complete"] for r in ea]
+        boot: list[float | None] = [None] * k
+        discounted = cut = None
+        if mode == "episode":
+            fitness = [float(r["fitness"]) if d else None for r, d in zip(ea, done)]
+            partial = [float(r["fitness"]) if r is not None else None for r in ea]
+        else:  # "short": one rollout per head, so a head that played is complete
+            discounted = [float(r["discounted"][0]) if d else None for r, d in zip(ea, done)]
+            cut = [bool(r["cut"][0]) if d else None for r, d in zip(ea, done)]
+            idx = [i for i in range(k) if done[i] and cut[i]]
+            if idx:
+                vals = ops.call(self.rl, "re2_bootstrap", [ea[i]["last_obs"][0] for i in idx],
+                                [self.heads[i] for i in idx])
+                for i, v in zip(idx, vals):
+                    boot[i] = float(v)
+            g_h = float(s["discount"]) ** int(s["time_steps"])
+            fitness = [discounted[i] + (g_h * boot[i] if cut[i] else 0.0) if done[i] else None for i in range(k)]
+            partial = fitness
+        champ, source = cut_champion(fitness, partial, self.champion_index)
+        if source != "previous":
+            self.champion, self.champion_index = np.concatenate([encoder, self.heads[champ]]), champ
+        self.rl_policy = np.asarray(ops.get_actor(self.rl), np.float32)  # not trained since the last generation
+        rec = {
+            "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": ops.t,
+            "cut_by_budget": True, "episodes_skipped": stop.skipped, "mode": mode, "fitness": fitness,
+            "member_steps": [int(r["steps"]) if r is not None else 0 for r in ea],
+            "member_returns": [r["returns"] if r is not None else [] for r in ea],
+            "discounted": discounted, "cut": cut, "bootstrap": boot,
+            "rl": None if rl is None else {"individual": self.rl, "fitness": float(rl["fitness"]),
+                                           "steps": int(rl["steps"]), "random": False},
+            "rl_frames": self.rl_frames, "evo_times": self.evo_times,
+            "champion": int(self.champion_index), "champion_from": source,
+            "encoder_digest": digest(encoder), "digests_before": before,
+        }
+        self.generation += 1
+        return rec
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
-        """The champion head on the encoder it was evaluated with, and the RL agent's policy."""
+        """The champion head on the encoder it was evaluated with, and the RL agent's
+        policy; after a generation cut by the budget, the champion
+        :func:`~terl_ray.algorithms.operators.cut_champion` says."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
         return [("champion", int(self.champion_index), self.champion), ("rl", self.rl, self.rl_policy)]

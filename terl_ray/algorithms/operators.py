@@ -87,6 +87,37 @@ def rank_descending(fitness: Sequence[float]) -> list[int]:
     return asc[::-1]
 
 
+def cut_champion(fitness: Sequence[float | None], partial: Sequence[float | None],
+                 previous: int | None) -> tuple[int, str]:
+    """The current champion of a generation the budget stopped during its evaluation
+    (ERL, PDERL, ERL-Re2; ``docs/erl-family.md``, "The budget").
+
+    Args:
+        fitness: each member's fitness, None where its evaluation did not finish.
+        partial: each member's mean return over the episodes it played (None: none).
+        previous: the last complete generation's champion (its index then), or None.
+
+    Returns:
+        (index, source): with every member evaluated, the fittest (``fitness.index(max)``,
+        as a generation chooses it; source "generation"); else the last generation's
+        champion ("previous"): fitnesses are compared within one generation only, as the
+        methods compare them, and a partial ranking would crown whichever members happen
+        to come first in slot order; with no generation before (a budget shorter than one
+        generation), the best mean over the episodes played ("partial"; member 0 if none
+        played, as ERL-Re2's warm-up fitnesses of 0 would choose).
+    """
+    if fitness and all(f is not None for f in fitness):
+        f = [float(x) for x in fitness]
+        return f.index(max(f)), "generation"
+    if previous is not None:
+        return int(previous), "previous"
+    played = [(float(v), i) for i, v in enumerate(partial) if v is not None]
+    if not played:
+        return 0, "partial"
+    best = max(v for v, _ in played)
+    return next(i for v, i in played if v == best), "partial"
+
+
 def num_elites(pop_size: int, elite_fraction: float) -> int:
     """``SSNE.__init__``: ``int(elite_fraction * pop_size)``, at least 1."""
     return max(1, int(elite_fraction * pop_size))
@@ -609,6 +640,7 @@ __all__ = [
     "PDERLEpoch",
     "actor_layout",
     "cem_weights",
+    "cut_champion",
     "digest",
     "distillation_memory",
     "erl_crossover",

@@ -56,7 +56,8 @@ from typing import Any
 import numpy as np
 
 from terl_ray.core.config import RunConfig, pderl_settings
-from terl_ray.algorithms.operators import (digest, distillation_memory, memory_add, memory_latest,
+from terl_ray.core.errors import BudgetReached
+from terl_ray.algorithms.operators import (cut_champion, digest, distillation_memory, memory_add, memory_latest,
                                            pderl_epoch_plan, pderl_replace_index)
 
 Event = dict[str, Any]
@@ -112,7 +113,10 @@ class PDERL:
         mem_before = [len(m) for m in self.memories]
         jobs = [ops.rollout(i, s["num_evals"], 0.0, self.pop[i], keep_obs=True) for i in range(k)]
         jobs.append(ops.rollout(self.rl, 1, s["rl_sigma"], None, keep_obs=True))
-        res = ops.rollouts(jobs)
+        try:
+            res = ops.rollouts(jobs)
+        except BudgetReached as stop:
+            return self._cut(stop, t0, before, mem_before, ops.t)
         ea, rl = res[:k], res[k]
         mem = [memory_add(self.memories[i], ea[i]["obs"], cap) for i in range(k)]
         self.rl_memory = memory_add(self.rl_memory, rl["obs"], cap)
@@ -179,8 +183,36 @@ class PDERL:
         self.generation += 1
         return rec
 
+    def _cut(self, stop: BudgetReached, t0: int, before: list[str], mem_before: list[int], t: int) -> Event:
+        """The generation the budget stopped during its evaluation: the episodes played
+        are recorded, the champion is :func:`~terl_ray.algorithms.operators.cut_champion`'s,
+        and nothing else runs (no epoch, distillation, training or injection; the genetic
+        memories stay as they were)."""
+        k = self.k
+        ea, rl = stop.results[:k], stop.results[k]
+        fitness = [float(r["fitness"]) if r is not None and r["complete"] else None for r in ea]
+        partial = [float(r["fitness"]) if r is not None else None for r in ea]
+        champ, source = cut_champion(fitness, partial, self.champion_index)
+        if source != "previous":
+            self.champion, self.champion_index = self.pop[champ].copy(), champ
+        rec = {
+            "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": t,
+            "cut_by_budget": True, "episodes_skipped": stop.skipped, "fitness": fitness,
+            "member_steps": [int(r["steps"]) if r is not None else 0 for r in ea],
+            "member_returns": [r["returns"] if r is not None else [] for r in ea],
+            "num_evals": self.settings["num_evals"],
+            "rl": None if rl is None else {"individual": self.rl, "fitness": float(rl["fitness"]),
+                                           "steps": int(rl["steps"])},
+            "champion": int(self.champion_index), "champion_from": source,
+            "memory_before": mem_before, "digests_before": before,
+        }
+        self.generation += 1
+        return rec
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
-        """What the tests run: the fittest member of the last generation, as evaluated."""
+        """What the tests run: the fittest member of the last generation, as evaluated;
+        after a generation cut by the budget, the champion
+        :func:`~terl_ray.algorithms.operators.cut_champion` says."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
         return [("champion", int(self.champion_index), self.champion)]

@@ -30,3 +30,21 @@ class NonFiniteError(ArithmeticError):
 
 class BufferLostError(RuntimeError):
     """The shared replay-buffer actor died: the run stops; its last checkpoint is intact."""
+
+
+class BudgetReached(Exception):
+    """The run reached its budget inside a batch of rollouts (:meth:`terl_ray.core.generations.Ops.rollouts`).
+
+    Attributes:
+        results: one entry per job of the batch, in job order: None for a job that
+            played no episode, else its rollout result over the episodes it played
+            (``fitness`` their mean, ``returns``, ``steps``, ``episode_steps``, the options'
+            fields) with ``episodes`` (how many it played) and ``complete`` (all it was
+            asked). Every job before the last one that played is complete.
+        skipped: episodes of the batch that were not played.
+    """
+
+    def __init__(self, results: list[dict | None], skipped: int):
+        super().__init__(f"the budget was reached with {skipped} episode(s) of the batch left")
+        self.results = results
+        self.skipped = int(skipped)

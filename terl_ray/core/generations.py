@@ -20,14 +20,24 @@ The loop owns what every method shares, under the project's protocol
   champion, CEM-RL: its mean), on individual 0's separate test environment; the record's
   ``t`` is the step count when the test ran, ``due_t`` the points it stands for; a final
   test at the end (``final``);
-- the budget: generations run while ``t < total_steps``, so a run ends after the
-  generation that reaches the budget (it may pass it by up to one generation);
+- the budget: a run stops at the first episode end at or after ``total_steps``, in the
+  middle of a generation if need be (at most one episode over, as TERL's runs). A batch
+  of rollouts that cannot reach the budget runs at once, as always; one that could runs
+  episode by episode in job order (members, then the RL agent, as their steps are
+  counted) and, once ``t >= total_steps``, plays no further episode: it raises
+  :class:`BudgetReached` with what it played, the method ends the generation there (no
+  operator, training or injection runs after the stop) and says who its current
+  champion is (``docs/erl-family.md``, "The budget"). The generation record then has
+  ``cut_by_budget: true`` and a ``budget`` record follows it (``mid_generation``: whether the
+  generation was cut, ``last_episode_steps``: the steps of the episode that reached the
+  budget); then the tests due and the final test;
 - checkpoints (every ``checkpoint_every`` steps, at the end of the generation that
   crosses the mark, and at the end) in the coordinator's folder format (its helpers):
   every individual's state, the buffer, ``coordinator.json`` (this loop's counters with
   the method's state and RNG) and ``method.npz`` (the method's arrays);
 - the event log: ``algorithm`` (the resolved settings, once), ``generation`` (the
-  method's record), ``test``, ``checkpoint``, ``resumed``, ``restore``, ``stopped``;
+  method's record), ``budget`` (once, where the budget was reached), ``test``,
+  ``checkpoint``, ``resumed``, ``restore``, ``stopped``;
 - failures, as the coordinator handles them: every rollout offers its episodes to the
   buffer under a key (generation, job), so a call retried on a restored individual never
   adds them twice; a non-finite number (``NonFiniteError``) or a lost buffer
@@ -56,7 +66,7 @@ from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
 from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env
-from terl_ray.core.errors import BufferLostError, NonFiniteError
+from terl_ray.core.errors import BudgetReached, BufferLostError, NonFiniteError
 from terl_ray.core.policy import BestTest
 
 #: The individual whose separate test environment runs every test of a population method.
@@ -86,6 +96,8 @@ class Rollout(dict):
     """One evaluation asked by a method: individual, episodes, noise, actor (or None)."""
 
 
+
+
 _ROLLOUT_OPTIONS = ("keep_obs", "max_steps", "discount", "random_actions")
 
 
@@ -100,6 +112,27 @@ def _rollout_options(job: Rollout) -> tuple:
         return ()
     defaults = {"keep_obs": False, "max_steps": None, "discount": None, "random_actions": False}
     return tuple(opts.get(k, defaults[k]) for k in _ROLLOUT_OPTIONS)
+
+
+def _merge(job: Rollout, runs: list[dict]) -> dict | None:
+    """One job's result from its one-episode rollouts (as ``Individual.rollout`` returns
+    for all of them at once; a retried episode's return is its fitness). None if it
+    played none."""
+    if not runs:
+        return None
+    returns = [float(r["fitness"]) if r.get("returns") is None else float(r["returns"][0]) for r in runs]
+    out: dict[str, Any] = {"fitness": float(np.mean(returns)), "returns": returns,
+                           "steps": int(sum(int(r["steps"]) for r in runs)),
+                           "episode_steps": [int(r["steps"]) for r in runs],
+                           "episodes": len(runs), "complete": len(runs) == int(job["episodes"])}
+    if any(r.get("retried") for r in runs):
+        out["retried"] = True
+    if "obs" in runs[0]:
+        out["obs"] = np.concatenate([r["obs"] for r in runs])
+    for name in ("cut", "last_obs", "discounted"):
+        if name in runs[0]:
+            out[name] = [x for r in runs for x in r[name]]
+    return out
 
 
 class Ops:
@@ -132,15 +165,44 @@ class Ops:
     def rollouts(self, jobs: Sequence[Rollout]) -> list[dict]:
         """Run every rollout at once (``Individual.rollout``); their steps count toward t.
         Each offers its episodes under the key (generation, batch, job): a retried call
-        never adds them twice."""
+        never adds them twice.
+
+        A batch whose episodes could together reach ``total_steps`` (at the longest
+        episode the environment allows) runs episode by episode instead, in job order,
+        and stops at the first episode end at or after the budget.
+
+        Raises:
+            BudgetReached: the budget was reached before the batch's last episode; it
+                holds what was played (the steps are counted).
+        """
         loop, pop = self._loop, self._loop.pop
         batch = loop._batches
         loop._batches += 1
+        if not loop._batch_fits(jobs):
+            return self._rollouts_to_budget(jobs, batch)
         res = loop._gather([pop.submit(j["individual"], "rollout", j["episodes"], j["sigma"], j["actor"],
                                        ("gen", loop.method.generation, batch, k), *_rollout_options(j))
                             for k, j in enumerate(jobs)])
         self._loop.t += sum(int(r["steps"]) for r in res)
         return res
+
+    def _rollouts_to_budget(self, jobs: Sequence[Rollout], batch: int) -> list[dict]:
+        """The batch one episode at a time (key (generation, batch, job, episode)), until
+        its end or the first episode end at or after the budget."""
+        loop, pop = self._loop, self._loop.pop
+        total = int(loop.cfg.total_steps)
+        played: list[list[dict]] = [[] for _ in jobs]
+        todo = [(k, e) for k, j in enumerate(jobs) for e in range(int(j["episodes"]))]
+        for n, (k, e) in enumerate(todo):
+            if loop.t >= total:
+                raise BudgetReached([_merge(jobs[k2], played[k2]) for k2 in range(len(jobs))], len(todo) - n)
+            j = jobs[k]
+            r = loop._gather([pop.submit(j["individual"], "rollout", 1, j["sigma"], j["actor"],
+                                         ("gen", loop.method.generation, batch, k, e), *_rollout_options(j))])[0]
+            loop.t += int(r["steps"])
+            loop.last_episode_steps = int(r["steps"])
+            played[k].append(r)
+        return [_merge(j, p) for j, p in zip(jobs, played)]
 
     def train(self, individual: int, updates: int) -> int:
         """``updates`` TD3 updates of ``individual``'s learner on the shared buffer."""
@@ -187,6 +249,8 @@ class GenerationLoop:
         spec = check_env(cfg.env)
         self.method = method_class(cfg.algo)(cfg, actor_layout(spec.obs_dim, spec.act_dim, cfg.td3.hidden_sizes))
         self.ops = Ops(self)
+        self.max_episode_steps = spec.max_episode_steps
+        self.last_episode_steps: int | None = None  # of the last episode run one at a time
         self.t = 0
         self.started = False
         self.num_events = 0
@@ -271,6 +335,21 @@ class GenerationLoop:
             self.timing["active_s"] += time.perf_counter() - t
         return ev
 
+    def _batch_fits(self, jobs: Sequence[Rollout]) -> bool:
+        """Whether a batch cannot reach the budget even if every episode runs as long as
+        the environment allows (then it runs at once); the coordinator's rule for
+        TERL's parallel iterations."""
+        if self.max_episode_steps is None:
+            return False
+        worst = 0
+        for j in jobs:
+            cap = int(self.max_episode_steps)
+            limit = (j.get("options") or {}).get("max_steps")
+            if limit is not None:
+                cap = min(cap, int(limit))
+            worst += int(j["episodes"]) * cap
+        return self.t + worst < int(self.cfg.total_steps)
+
     def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
         self.stopped = reason
         self._flush(ev)
@@ -285,6 +364,11 @@ class GenerationLoop:
             self.started = True
         rec = self.method.run_generation(self.ops)
         self.emit(rec, ev)
+        if self.t >= self.cfg.total_steps:
+            # Where and how the budget was reached (once: no generation starts after it).
+            self.emit({"kind": "budget", "t": self.t, "total_steps": int(self.cfg.total_steps),
+                       "generation": int(rec["generation"]), "mid_generation": bool(rec.get("cut_by_budget", False)),
+                       "last_episode_steps": self.last_episode_steps}, ev)
         due = []
         while self.t >= self.next_test_t:
             due.append(self.next_test_t)
@@ -416,5 +500,5 @@ def run_generations_local(cfg: RunConfig, sinks: Iterable[Sink] = (), until_t: i
     return loop, loop.run(until_t=until_t, run_dir=run_dir)
 
 
-__all__ = ["GenerationLoop", "Ops", "TEST_INDIVIDUAL", "make_driver", "population_config", "population_size",
+__all__ = ["BudgetReached", "GenerationLoop", "Ops", "TEST_INDIVIDUAL", "make_driver", "population_config", "population_size",
            "run_generations_local"]

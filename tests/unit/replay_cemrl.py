@@ -11,14 +11,14 @@ points. Imports nothing from terl_ray.
 
 from __future__ import annotations
 
-from .replay_protocol import ReplayError, check_protocol, expect
+from .replay_protocol import ReplayError, check_cut_generation, check_protocol, expect
 
 
 def check_cemrl_log(events: list[dict], pop_size: int, n_grad: int, parents: int, damp: float, damp_limit: float,
                     damp_tau: float, antithetic: bool, elitism: bool, learning_starts: int, total_steps: int,
                     test_every: int, n_episodes: int = 1, complete: bool = True) -> dict:
     n = int(pop_size)
-    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm")]
+    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm", "budget")]
     prev = None
     trained_gens = 0
     for idx, ev in enumerate(events):
@@ -32,7 +32,15 @@ def check_cemrl_log(events: list[dict], pop_size: int, n_grad: int, parents: int
             continue
         f = ev["fitness"]
         expect(len(f) == n and len(ev["member_steps"]) == n, "one fitness per member", idx, ev)
+        cut = bool(ev.get("cut_by_budget"))
+        if cut:  # the budget stopped the evaluation: episodes in job order, no refit (mu stays)
+            check_cut_generation(ev, idx, [n_episodes] * n, [None] * n, None, has_champion=False)
+            if prev is not None:
+                expect(ev["mu_digest"] == prev["mu_digest"], "mu changed in a cut generation", idx, ev)
+            expect(not any(x in ev for x in ("order", "damp", "elite")), "a cut generation refit mu", idx, ev)
         for r, fi in zip(ev["member_returns"], f):
+            if cut and fi is None:
+                continue
             if r is None:  # a call retried after a restore: its first attempt's fitness and steps
                 continue
             expect(len(r) == n_episodes and abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean return", idx, ev)
@@ -49,6 +57,9 @@ def check_cemrl_log(events: list[dict], pop_size: int, n_grad: int, parents: int
         for i in range(n):
             same = ev["member_digests"][i] == ev["sampled_digests"][i]
             expect(same != (i in ev["trained"]), f"member {i}: evaluated as sampled iff untrained", idx, ev)
+        if cut:
+            prev = ev
+            continue
         # ranking and refit bookkeeping
         order = sorted(range(n), key=lambda i: (-f[i], i))
         expect(ev["order"] == order and ev["parents"] == order[:parents] and ev["elite"] == order[0],

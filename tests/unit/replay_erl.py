@@ -13,7 +13,7 @@ points on the champion. Imports nothing from terl_ray.
 
 from __future__ import annotations
 
-from .replay_protocol import ReplayError, check_protocol, expect
+from .replay_protocol import ReplayError, check_cut_generation, check_protocol, expect
 
 
 def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fraction: float, synch_period: int,
@@ -21,9 +21,10 @@ def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fract
                   complete: bool = True) -> dict:
     k = int(pop_size)
     ne = max(1, int(elite_fraction * k))
-    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm")]
+    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm", "budget")]
     games = 0
     prev_after = None
+    prev_champion = None
     injections = updates_total = 0
     for idx, ev in enumerate(events):
         if ev["kind"] == "algorithm":
@@ -36,13 +37,25 @@ def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fract
             continue
         f = ev["fitness"]
         expect(len(f) == k and len(ev["member_steps"]) == k, "one fitness per EA member", idx, ev)
+        if prev_after is not None:
+            expect(ev["digests_before"] == prev_after, "the population is not the previous generation's", idx, ev)
+        if ev.get("cut_by_budget"):  # the budget stopped it: episodes in job order, the champion, nothing else
+            partial = [sum(r) / len(r) if r else None for r in ev["member_returns"]]
+            counts = check_cut_generation(ev, idx, [num_evals] * k + [1], partial, prev_champion)
+            for r, fi in zip(ev["member_returns"], f):
+                if fi is not None:
+                    expect(abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean of num_evals returns", idx, ev)
+            games += sum(counts)
+            expect(ev["num_games"] == games, "episode count", idx, ev)
+            expect(not any(x in ev for x in ("rank", "updates", "injected", "digests_after")),
+                   "a cut generation ran its epoch, training or injection", idx, ev)
+            prev_champion = ev["champion"]
+            continue
         for r, fi in zip(ev["member_returns"], f):
             if r is None:  # a call retried after a restore: its first attempt's fitness and steps
                 continue
             expect(len(r) == num_evals and abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean of num_evals returns",
                    idx, ev)
-        if prev_after is not None:
-            expect(ev["digests_before"] == prev_after, "the population is not the previous generation's", idx, ev)
         # ranking, elites, champion, worst
         rank = sorted(range(k), key=lambda i: (f[i], i), reverse=True)
         expect(ev["rank"] == rank, f"rank {ev['rank']}, replay {rank}", idx, ev)
@@ -125,6 +138,7 @@ def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fract
         else:
             expect(ev["injected"] is None and ev["digests_after"] == ev["digests_epoch"], "no injection due", idx, ev)
         prev_after = ev["digests_after"]
+        prev_champion = ev["champion"]
 
     def deployed(g):
         return "champion", g["champion"]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from .replay_protocol import ReplayError, check_protocol, expect
+from .replay_protocol import ReplayError, check_cut_generation, check_protocol, expect
 
 
 def check_erl_re2_log(events: list[dict], pop_size: int, num_evals: int, elite_fraction: float, synch_period: int,
@@ -23,7 +23,7 @@ def check_erl_re2_log(events: list[dict], pop_size: int, num_evals: int, elite_f
                       total_steps: int, test_every: int, complete: bool = True) -> dict:
     k = int(pop_size)
     ne = max(1, int(elite_fraction * k))
-    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm")]
+    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm", "budget")]
     prev = None
     rl_frames = evo = injections = updates_total = 0
     modes = {"warm-up": 0, "episode": 0, "short": 0}
@@ -41,6 +41,37 @@ def check_erl_re2_log(events: list[dict], pop_size: int, num_evals: int, elite_f
         if prev is not None:
             expect(ev["digests_before"] == prev["digests_after"], "the heads are not the last ones", idx, ev)
         ea_on = rl_frames >= init_steps
+        if ev.get("cut_by_budget"):  # the budget stopped the EA's evaluation (a warm-up is never cut)
+            expect(ea_on and ev["mode"] in ("episode", "short"), "only an EA evaluation can be cut", idx, ev)
+            evo += 1
+            expect(ev["evo_times"] == evo, "EA evaluations counted", idx, ev)
+            mode = ev["mode"]
+            modes[mode] += 1
+            asked = [num_evals if mode == "episode" else 1] * k + [1]
+            if mode == "episode":
+                partial = [sum(r) / len(r) if r else None for r in ev["member_returns"]]
+                for r, fi in zip(ev["member_returns"], f):
+                    if fi is not None:
+                        expect(abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean return", idx, ev)
+            else:
+                g_h = discount ** time_steps
+                for i in range(k):
+                    if f[i] is None:
+                        continue
+                    cut, boot = ev["cut"][i], ev["bootstrap"][i]
+                    expect(ev["member_steps"][i] <= time_steps and cut == (ev["member_steps"][i] == time_steps)
+                           and (boot is not None) == cut, "a short rollout and its bootstrap", idx, ev)
+                    want = ev["discounted"][i] + (g_h * boot if cut else 0.0)
+                    expect(math.isclose(f[i], want, rel_tol=1e-9, abs_tol=1e-9), "short fitness", idx, ev)
+                partial = f
+            check_cut_generation(ev, idx, asked, partial, prev["champion"] if prev else None)
+            if ev.get("rl"):
+                rl_frames += ev["rl"]["steps"]
+            expect(ev["rl_frames"] == rl_frames, "the RL agent's steps", idx, ev)
+            expect(not any(x in ev for x in ("rank", "updates", "injected", "digests_after")),
+                   "a cut generation ran its epoch, training or injection", idx, ev)
+            prev = ev
+            continue
         expect(ev["rl"]["random"] == (rl_frames < init_steps), "random RL actions exactly before init_steps", idx, ev)
         mode = ev["mode"]
         modes[mode] += 1

@@ -15,7 +15,7 @@ points. Imports nothing from terl_ray.
 
 from __future__ import annotations
 
-from .replay_protocol import ReplayError, check_protocol, expect
+from .replay_protocol import ReplayError, check_cut_generation, check_protocol, expect
 
 
 def _groups(genomes, f):
@@ -33,7 +33,7 @@ def check_pderl_log(events: list[dict], pop_size: int, num_evals: int, elite_fra
                     test_every: int, complete: bool = True) -> dict:
     k, cap, half = int(pop_size), int(genetic_memory), int(genetic_memory) // 2
     ne = max(1, int(elite_fraction * k))
-    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm")]
+    events = [e for e in events if e.get("kind") in ("generation", "test", "algorithm", "budget")]
     prev = None
     injections = updates_total = distillations = mutations = 0
     rl_mem = 0
@@ -48,6 +48,19 @@ def check_pderl_log(events: list[dict], pop_size: int, num_evals: int, elite_fra
             continue
         f = ev["fitness"]
         expect(len(f) == k, "one fitness per member", idx, ev)
+        if ev.get("cut_by_budget"):  # the budget stopped it: episodes in job order, the champion, nothing else
+            if prev is not None:
+                expect(ev["digests_before"] == prev["digests_after"], "the population is not the last one", idx, ev)
+                expect(ev["memory_before"] == prev["memory_after"], "the memories are not the last ones", idx, ev)
+            partial = [sum(r) / len(r) if r else None for r in ev["member_returns"]]
+            check_cut_generation(ev, idx, [num_evals] * k + [1], partial, prev["champion"] if prev else None)
+            for r, fi in zip(ev["member_returns"], f):
+                if fi is not None:
+                    expect(abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean of the returns", idx, ev)
+            expect(not any(x in ev for x in ("rank", "updates", "injected", "digests_after", "distillations")),
+                   "a cut generation ran its epoch, training or injection", idx, ev)
+            prev = ev
+            continue
         for r, fi in zip(ev["member_returns"], f):
             if r is not None:
                 expect(len(r) == num_evals and abs(sum(r) / len(r) - fi) < 1e-9, "fitness = mean of the returns", idx, ev)

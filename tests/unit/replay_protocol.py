@@ -1,6 +1,8 @@
 """The common protocol of population methods (ERL-FAMILY-SPEC.md), replayed from an
-event log: steps counted, the budget rule, tests at the right points. Imports nothing
-from terl_ray; used by replay_erl.py and replay_cemrl.py."""
+event log: steps counted, the budget rule (the run stops at the first episode end at or
+after the budget, in the middle of a generation if need be: a ``cut_by_budget``
+generation, then one ``budget`` record), tests at the right points. Imports nothing from
+terl_ray; used by the replay_<method>.py checkers."""
 
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ def check_protocol(events: list[dict], total_steps: int, test_every: int, deploy
     final = False
     n_tests = 0
     group: dict | None = None  # the test point being read: its step, generation, records so far
+    budget = None  # the budget record, once read
     for idx, ev in enumerate(events):
         kind = ev.get("kind")
         if kind == "generation":
@@ -40,16 +43,33 @@ def check_protocol(events: list[dict], total_steps: int, test_every: int, deploy
             gen += 1
             expect(ev["generation"] == gen, f"generation {ev['generation']}, expected {gen}", idx, ev)
             expect(ev["t_start"] == t, f"t_start {ev['t_start']}, replay t {t}", idx, ev)
-            steps = sum(ev["member_steps"]) + (ev["rl"]["steps"] if "rl" in ev else 0)
-            expect(all(isinstance(s, int) and s > 0 for s in ev["member_steps"]), "steps must be positive", idx, ev)
+            steps = sum(ev["member_steps"]) + (ev["rl"]["steps"] if ev.get("rl") else 0)
+            cut = bool(ev.get("cut_by_budget"))
+            # A generation the budget cut has members that played nothing (0 steps).
+            expect(all(isinstance(s, int) and (s > 0 or (cut and s == 0)) for s in ev["member_steps"]),
+                   "steps must be positive", idx, ev)
             t += steps
             expect(ev["t"] == t, f"t = {ev['t']}, but t_start + every rollout's steps = {t}", idx, ev)
+            expect(not cut or t >= total_steps, "a generation was cut before the budget", idx, ev)
             while t >= next_test:
                 pending.append(next_test)
                 next_test += test_every
             last_gen = ev
+        elif kind == "budget":
+            expect(budget is None, "a second budget record", idx, ev)
+            expect(last_gen is not None and ev["generation"] == gen, "the budget record names another generation",
+                   idx, ev)
+            expect(ev["t"] == t and ev["total_steps"] == total_steps and t >= total_steps,
+                   f"budget record at t={ev['t']} (replay {t}, budget {total_steps})", idx, ev)
+            expect(ev["mid_generation"] == bool(last_gen.get("cut_by_budget")),
+                   "mid_generation must say whether the last generation was cut", idx, ev)
+            last = ev["last_episode_steps"]
+            expect(isinstance(last, int) and last > 0 and t - last < total_steps,
+                   f"the run ran past the episode that reached the budget (t={t}, last episode {last})", idx, ev)
+            budget = ev
         elif kind == "test":
             expect(last_gen is not None, "a test before any generation", idx, ev)
+            expect(t < total_steps or budget is not None, "a test after the budget, before its budget record", idx, ev)
             expect(ev["t"] == t, f"test at t={ev['t']}, it ran at t={t}", idx, ev)
             want = deployed(last_gen)
             want = want if isinstance(want, list) else [want]
@@ -85,7 +105,51 @@ def check_protocol(events: list[dict], total_steps: int, test_every: int, deploy
     end = {"kind": "<end of log>"}
     expect(not group or group["pos"] == len(group["want"]), "the last test point misses a deployed actor", len(events), end)
     expect(not pending, f"tests due at {pending} never ran", len(events), end)
+    expect(t < total_steps or budget is not None, "the budget was reached but no budget record says so",
+           len(events), end)
     if complete:
         expect(t >= total_steps, f"the log ends at t={t} < {total_steps}", len(events), end)
         expect(last_test_t == t, "no test at the final step", len(events), end)
-    return {"t": t, "generations": gen + 1, "tests": n_tests}
+    return {"t": t, "generations": gen + 1, "tests": n_tests,
+            "mid_generation": bool(budget and budget["mid_generation"])}
+
+
+def check_cut_generation(ev: dict, idx: int, asked: list[int], partial: list[float | None],
+                         previous_champion: int | None, has_champion: bool = True) -> list[int]:
+    """A generation the budget stopped during its evaluation (``cut_by_budget``): the
+    episodes ran one at a time in job order (the members, then the RL agent), so the
+    jobs before the one that reached the budget played all they were asked and the
+    ones after it nothing; ``episodes_skipped`` counts the rest. The champion (if the
+    method has one) is the fittest member when all were evaluated in full, else the
+    last generation's champion, else (no generation before) the best mean over the
+    episodes played (``partial``), member 0 if none played. Returns the episodes played
+    per job (the RL agent's last, if it is a job: ``asked`` says)."""
+    k = len(ev["member_returns"])
+    counts = [len(r) for r in ev["member_returns"]]
+    if len(asked) > k:
+        counts.append(1 if ev.get("rl") else 0)
+    j = 0
+    while j < len(counts) and counts[j] == asked[j]:
+        j += 1
+    expect(j < len(counts), "a cut generation played every episode it asked", idx, ev)
+    expect(counts[j] < asked[j] and all(c == 0 for c in counts[j + 1:]), f"episodes {counts} were not played "
+           f"in job order (asked {asked})", idx, ev)
+    expect(ev["episodes_skipped"] == sum(asked) - sum(counts), "episodes_skipped", idx, ev)
+    expect(all((c > 0) == (s > 0) for c, s in zip(counts, ev["member_steps"])), "steps of the members that played",
+           idx, ev)
+    f = ev["fitness"]
+    full = [counts[i] == asked[i] for i in range(k)]
+    expect(all((f[i] is not None) == full[i] for i in range(k)), "a fitness exactly for the members evaluated in "
+           "full", idx, ev)
+    if has_champion:
+        if all(full):
+            want, src = f.index(max(f)), "generation"
+        elif previous_champion is not None:
+            want, src = previous_champion, "previous"
+        else:
+            vals = [(v, i) for i, v in enumerate(partial) if v is not None]
+            best = max((v for v, _ in vals), default=None)
+            want, src = (next(i for v, i in vals if v == best) if vals else 0), "partial"
+        expect(ev["champion"] == want and ev["champion_from"] == src,
+               f"champion {ev['champion']} ({ev['champion_from']}), replay {want} ({src})", idx, ev)
+    return counts

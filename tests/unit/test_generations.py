@@ -94,7 +94,8 @@ def test_erl_per_task_settings_replay():
                            "erl.synch_period": 1, "total_steps": 2000, "checkpoint_every": 0})
     loop, ev = run_generations_local(cfg)
     out = replay_erl(ev, cfg)
-    assert out["generations"] == 2 and out["injections"] == 2  # 4 x 2 x 200 + 200 = 1,800 steps a generation
+    # 4 x 2 x 200 + 200 = 1,800 steps a generation: the second stops at 2,000, after one episode
+    assert out["generations"] == 2 and out["injections"] == 1 and out["t"] == 2000
     g = [e for e in ev if e["kind"] == "generation"][0]
     assert len(g["elites"]) == 2 and all(len(r) == 2 for r in g["member_returns"])
 
@@ -102,15 +103,18 @@ def test_erl_per_task_settings_replay():
 def test_cemrl_log_replays(cem_run):
     cfg, loop, ev, _ = cem_run
     out = replay_cemrl(ev, cfg)
-    # 4 members x 200 steps = 800 a generation: generations end at 800, 1600, 2400, 3200.
-    assert out["generations"] == 4 and loop.t == 3200
+    # 4 members x 200 steps = 800 a generation: generations end at 800, 1600, 2400; the
+    # fourth stops at the budget, 3,000, after its third member (before this rule: 3,200).
+    assert out["generations"] == 4 and loop.t == 3000 and out["mid_generation"]
     assert out["trained_generations"] == 3  # from t_start = 800 > 400
     gens = [e for e in ev if e["kind"] == "generation"]
     assert gens[1]["actor_steps_each"] == 800 and gens[1]["critic_steps_each"] == 400
+    assert gens[-1]["cut_by_budget"] and gens[-1]["member_steps"] == [200, 200, 200, 0]
+    assert gens[-1]["fitness"][3] is None and gens[-1]["mu_digest"] == gens[-2]["mu_digest"]
     tests = [e for e in ev if e["kind"] == "test"]
     assert all(e["actor"] == "mu" and e["individual"] == -1 for e in tests)
     assert [(e["t"], e.get("due_t")) for e in tests] == [(800, [700]), (1600, [1400]), (2400, [2100]),
-                                                         (3200, [2800])]
+                                                         (3000, [2800])]
 
 
 def test_cemrl_elitism_odd_population_replays():
@@ -145,6 +149,98 @@ def test_replay_catches_a_tampered_log(erl_run, cem_run):
     g["critic_steps_each"] += 1
     with pytest.raises(ReplayError, match="critic steps"):
         replay_cemrl(bad, ccfg)
+
+
+# --------------------------------------------------------------------------- the budget
+
+# Rollouts only (no training: learning_starts above the budget; ERL-Re2 never reaches its
+# training threshold), so each run takes a few seconds. Pendulum's episodes are 200 steps.
+BUDGET_BASE = {**BASE, "schedule": "sequential", "checkpoint_every": 0,
+               "td3": {**BASE["td3"], "learning_starts": 5000},
+               "terl": {"test_every": 500, "test_episodes": 1}}
+BUDGET_CASES = {
+    # ERL, 2 members x 1 episode + RL = 600 a generation. 700: the second generation stops after
+    # its first member (champion: the first generation's); 1,000: after both members, before the
+    # RL episode (champion: the fittest of them); num_evals 2, budget 300: inside the first
+    # generation, before a champion exists (the best mean so far).
+    "erl-previous": ("erl", 700, {"erl": {"pop_size": 2, "synch_period": 1}}, "previous"),
+    "erl-generation": ("erl", 1000, {"erl": {"pop_size": 2, "synch_period": 1}}, "generation"),
+    "erl-partial": ("erl", 300, {"erl": {"pop_size": 2, "num_evals": 2}}, "partial"),
+    "cemrl": ("cemrl", 500, {"cemrl": {"pop_size": 2}}, None),
+    "pderl": ("pderl", 700, {"pderl": {"pop_size": 2, "synch_period": 1, "genetic_memory": 400,
+                                       "distil_epochs": 1}}, "previous"),
+    # ERL-Re2: the RL agent's 200 random steps (a warm-up generation, whose champion is head 0
+    # at fitness 0, as the code has it), then the EA evaluates (theta 1: full episodes); the
+    # budget stops it after its first head.
+    "erl-re2": ("erl-re2", 300, {"td3": {**BASE["td3"], "learning_starts": 200},
+                                  "erl_re2": {"pop_size": 2, "theta": 1.0, "encoder_sizes": [16, 8],
+                                              "critic_sizes": [16, 16], "pevfa_sizes": [16, 16], "pr": 4,
+                                              "train_min_buffer": 100_000}}, "previous"),
+}
+
+
+def replay_any(events, cfg, complete=True):
+    from terl_ray.core.config import erl_re2_settings, pderl_settings
+
+    from .replay_erl_re2 import check_erl_re2_log
+    from .replay_pderl import check_pderl_log
+
+    if cfg.algo == "erl":
+        return replay_erl(events, cfg, complete)
+    if cfg.algo == "cemrl":
+        return replay_cemrl(events, cfg, complete)
+    if cfg.algo == "pderl":
+        s = pderl_settings(cfg)
+        return check_pderl_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
+                               s["tournament_size"], s["genetic_memory"], cfg.td3.learning_starts,
+                               cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
+    s = erl_re2_settings(cfg)
+    return check_erl_re2_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
+                             s["init_steps"], s["time_steps"], s["discount"], s["train_min_buffer"],
+                             cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
+
+
+@pytest.mark.parametrize("case", sorted(BUDGET_CASES))
+def test_every_method_stops_within_one_episode_of_its_budget(case, tmp_path):
+    """The last test runs at the first episode end at or after the budget, inside the
+    generation if need be (before this rule, ERL's run at 700 ended at 1,200)."""
+    algo, total, over, source = BUDGET_CASES[case]
+    cfg = run_config({**BUDGET_BASE, **over, "algo": algo, "total_steps": total})
+    loop, ev = run_generations_local(cfg, run_dir=tmp_path)
+    out = replay_any(ev, cfg)
+    tests = [e for e in ev if e["kind"] == "test"]
+    assert total <= tests[-1]["t"] < total + 200 and loop.t == tests[-1]["t"]
+    budget = [e for e in ev if e["kind"] == "budget"]
+    assert len(budget) == 1 and budget[0]["mid_generation"] and out["mid_generation"]
+    assert budget[0]["t"] - budget[0]["last_episode_steps"] < total
+    cut = [e for e in ev if e["kind"] == "generation"][-1]
+    assert cut["cut_by_budget"] and cut["episodes_skipped"] > 0
+    if source is not None:
+        assert cut["champion_from"] == source
+        assert all(e["individual"] == cut["champion"] for e in tests if e["t"] == loop.t and e["actor"] == "champion")
+    # a resume from the checkpoint written at the end does nothing more
+    again = GenerationLoop(cfg, LocalPopulation(population_config(cfg)))
+    again.load_checkpoint(list_checkpoints(tmp_path)[-1])
+    assert again.done and [e["kind"] for e in again.run()] == ["resumed"]
+
+
+def test_a_tampered_budget_ending_is_caught():
+    algo, total, over, _ = BUDGET_CASES["erl-previous"]
+    cfg = run_config({**BUDGET_BASE, **over, "algo": algo, "total_steps": total})
+    _, ev = run_generations_local(cfg)
+    bad = [dict(e) for e in ev if e["kind"] != "budget"]
+    with pytest.raises(ReplayError, match="budget"):
+        replay_erl(bad, cfg)
+    bad = [dict(e) for e in ev]
+    cut = next(e for e in bad if e.get("cut_by_budget"))
+    cut["champion"] = 1 - cut["champion"]
+    with pytest.raises(ReplayError, match="champion"):
+        replay_erl(bad, cfg)
+    bad = [dict(e) for e in ev]
+    b = next(e for e in bad if e["kind"] == "budget")
+    b["last_episode_steps"] = 1  # the run would have gone past the episode that reached the budget
+    with pytest.raises(ReplayError, match="ran past"):
+        replay_erl(bad, cfg)
 
 
 # --------------------------------------------------------------------------- determinism, resume
