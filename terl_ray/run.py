@@ -335,6 +335,11 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
             pending = False
             new = call("run_iteration")
             iterations += 1
+            if not quiet:
+                for e in new:  # a population method's start: how often its RL actor joins the population
+                    if e.get("kind") == "algorithm" and e.get("injection_period") is not None:
+                        print(f"{e['algo']}: the RL actor is injected into the population every "
+                              f"{e['injection_period']} generation(s)", flush=True)
             events.extend(new)
             tb.add(new)
             if any(e["kind"] == "test" for e in new):

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from terl_ray.core.config import RunConfig, erl_settings
+from terl_ray.core.config import RunConfig, erl_injection_period, erl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
 
@@ -92,9 +92,12 @@ class ERL:
         build ``pop_size`` fresh ``Actor``s); workers then drop their critics."""
         self.pop = [np.asarray(x, np.float32).copy() for x in ops.get_actors(range(self.k))]
         ops.call_all(range(self.k), "release_critic")
-        return [{"kind": "algorithm", "algo": self.name, "settings": dict(self.settings),
+        s = self.settings
+        return [{"kind": "algorithm", "algo": self.name, "settings": dict(s),
                  "ea_individuals": list(range(self.k)), "rl_individual": self.rl,
-                 "learning_starts": int(self.cfg.td3.learning_starts)}]
+                 "learning_starts": int(self.cfg.td3.learning_starts),
+                 # generations between injections (config.erl_injection_period), once it trains
+                 "injection_period": erl_injection_period(self.k, s["num_evals"], s["synch_period"])}]
 
     def run_generation(self, ops: Any) -> Event:
         """One generation of ``run_erl.py`` ``Agent.train`` (module docstring). Returns its

@@ -114,7 +114,8 @@ class ERLRe2:
         ops.call_all(range(self.k), "release_critic")
         return [{"kind": "algorithm", "algo": self.name, "settings": dict(self.settings),
                  "ea_individuals": list(range(self.k)), "rl_individual": self.rl,
-                 "head_size": int(self.heads[0].size)}]
+                 "head_size": int(self.heads[0].size),
+                 "injection_period": int(self.settings["synch_period"])}]  # generations, once init_steps are taken
 
     def run_generation(self, ops: Any) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""

@@ -103,7 +103,8 @@ class PDERL:
         ops.call_all(range(self.k), "release_critic")
         return [{"kind": "algorithm", "algo": self.name, "settings": dict(self.settings),
                  "ea_individuals": list(range(self.k)), "rl_individual": self.rl,
-                 "learning_starts": int(self.cfg.td3.learning_starts)}]
+                 "learning_starts": int(self.cfg.td3.learning_starts),
+                 "injection_period": int(self.settings["synch_period"])}]  # generations, counted from 1
 
     def run_generation(self, ops: Any) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""

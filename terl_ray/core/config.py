@@ -196,9 +196,12 @@ class ERLConfig:
     """Noise-free episodes per fitness evaluation, their mean is the fitness (run_erl.py:
     Hopper, Reacher 5; Walker2d 3; else 1). None = the task's value."""
     synch_period: int | None = None
-    """The RL actor replaces the worst EA actor when the episode count is a multiple of
-    this (run_erl.py synch_period: Hopper, Ant 1; else 10, i.e. every 10 generations).
-    None = the task's value."""
+    """The RL actor replaces the worst EA actor (once it trains) when the episode count is a
+    multiple of this (run_erl.py synch_period: Hopper, Ant 1; else 10). The count grows by
+    k * num_evals + 1 a generation, so the injection comes every synch_period /
+    gcd(synch_period, k * num_evals + 1) generations (erl_injection_period; 10 for the
+    authors' k = 10 and any num_evals of their table, 1 on Hopper and Ant); the run's
+    ``algorithm`` record logs it. None = the task's value."""
     tournament_size: int = 3
     """Entrants per selection tournament (mod_neuro_evo.py SSNE.epoch: tournament_size=3)."""
     crossover_prob: float = 0.0
@@ -248,6 +251,16 @@ def erl_settings(cfg: "RunConfig") -> dict[str, Any]:
         if out[k] is None:
             out[k] = v
     return out
+
+
+def erl_injection_period(pop_size: int, num_evals: int, synch_period: int) -> int:
+    """Generations between two injections of ERL's RL actor: ``run_erl.py`` injects when
+    ``num_games % synch_period == 0``, and ``num_games`` grows by ``k * num_evals + 1`` a
+    generation (every EA episode and the RL agent's), so after generation g (from 1) it is
+    ``g * m`` with ``m = k * num_evals + 1``, a multiple of ``synch_period`` exactly when g is
+    a multiple of ``synch_period / gcd(synch_period, m)``. (Only once the RL agent trains.)"""
+    m = int(pop_size) * int(num_evals) + 1
+    return int(synch_period) // math.gcd(int(synch_period), m)
 
 
 @dataclass(frozen=True)
@@ -926,6 +939,7 @@ __all__ = [
     "pderl_settings",
     "section_of",
     "erl_settings",
+    "erl_injection_period",
     "field_help",
     "from_dict",
     "load_yaml",

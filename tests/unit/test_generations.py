@@ -89,6 +89,32 @@ def test_erl_log_replays(erl_run):
     json.dumps(ev)  # plain JSON
 
 
+@pytest.mark.parametrize("k,num_evals,synch", [(10, 1, 10), (10, 5, 1), (10, 3, 10), (4, 1, 2), (3, 1, 10),
+                                               (7, 1, 4), (1, 4, 10), (5, 3, 8)])
+def test_erl_injection_period_against_the_episode_count(k, num_evals, synch):
+    """config.erl_injection_period against run_erl.py's rule itself: inject after the
+    generations whose cumulative episode count is a multiple of synch_period."""
+    from terl_ray.core.config import erl_injection_period
+
+    games, hits = 0, []
+    for g in range(1, 201):
+        games += k * num_evals + 1
+        if games % synch == 0:
+            hits.append(g)
+    period = erl_injection_period(k, num_evals, synch)
+    assert hits == list(range(period, 201, period))
+    # e.g. 10 / gcd(10, 11) = 10 (the authors' Pendulum), 2 / gcd(2, 5) = 2, 4 / gcd(4, 8) = 1
+    assert {(10, 1, 10): 10, (4, 1, 2): 2, (3, 1, 10): 5, (7, 1, 4): 1}.get((k, num_evals, synch), period) == period
+
+
+def test_the_start_record_logs_the_injection_period(erl_run):
+    cfg, _, ev, _ = erl_run
+    start = next(e for e in ev if e["kind"] == "algorithm")
+    assert start["injection_period"] == 2  # k = 4, 1 episode: 5 episodes a generation, synch_period 2
+    gens = [e for e in ev if e["kind"] == "generation" and e.get("trained")]
+    assert [g["generation"] for g in gens if g["injected"] is not None] == [1]
+
+
 def test_erl_per_task_settings_replay():
     cfg = cfg_of("erl", **{"env": "Pendulum-v1", "erl.pop_size": 4, "erl.num_evals": 2, "erl.elite_fraction": 0.5,
                            "erl.synch_period": 1, "total_steps": 2000, "checkpoint_every": 0})
