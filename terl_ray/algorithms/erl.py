@@ -170,6 +170,11 @@ class ERL:
         self.generation += 1
         return rec
 
+    def also_tested(self) -> list[tuple[str, int]]:
+        """Tested at every test beside the champion, not reported as the method's score:
+        the RL agent's own actor (the test record's ``rl_return``)."""
+        return [("rl", self.rl)]
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the fittest EA actor of the last generation (its weights
         as they were evaluated); after a generation cut by the budget, the champion

@@ -210,6 +210,11 @@ class PDERL:
         self.generation += 1
         return rec
 
+    def also_tested(self) -> list[tuple[str, int]]:
+        """Tested at every test beside the champion, not reported as the method's score:
+        the RL agent's own actor (the test record's ``rl_return``)."""
+        return [("rl", self.rl)]
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the fittest member of the last generation, as evaluated;
         after a generation cut by the budget, the champion

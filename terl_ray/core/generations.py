@@ -17,7 +17,9 @@ The loop owns what every method shares, under the project's protocol
   results come back (test episodes are not);
 - tests: after a generation that crossed one or more multiples of ``terl.test_every``,
   ``terl.test_episodes`` noise-free episodes of the actor the method deploys (ERL: its
-  champion, CEM-RL: its mean), on individual 0's separate test environment; the record's
+  champion, CEM-RL: its mean), on individual 0's separate test environment, and of the
+  RL agent itself where it is not deployed (ERL, PDERL: the record's ``rl_return``,
+  never the method's score); the record's
   ``t`` is the step count when the test ran, ``due_t`` the points it stands for; a final
   test at the end (``final``);
 - the budget: a run stops at the first episode end at or after ``total_steps``, in the
@@ -380,14 +382,26 @@ class GenerationLoop:
     def _test(self, ev: list[Event], final: bool = False, due: Sequence[int] = ()) -> None:
         """Noise-free episodes of each deployed actor on the test env (steps not counted):
         one ``test`` record per actor the method deploys (ERL and CEM-RL deploy one; a
-        method that reports the better of two, like ERL-Re2, deploys both)."""
+        method that reports the better of two, like ERL-Re2, deploys both). A method's
+        ``also_tested()`` (ERL, PDERL: ``[("rl", k)]``) names actors tested in the same
+        round but not deployed: their returns go into every record of the round as
+        ``rl_returns``, ``rl_return`` (their mean) and ``rl_individual``."""
         self.last_round = []
+        # Actors tested beside the deployed ones but not reported as the method's score
+        # (ERL's and PDERL's RL agent): the same noise-free episodes, on the individual's
+        # own test env with its own actor (so the deployed actors' test episodes are the
+        # ones they were before), as fields <what>_return(s) of this round's records.
+        beside: dict[str, Any] = {}
+        for what, index in getattr(self.method, "also_tested", lambda: [])():
+            got = [float(x) for x in self.ops.call(index, "test", self.cfg.terl.test_episodes)]
+            beside.update({f"{what}_returns": got, f"{what}_return": float(np.mean(got)),
+                           f"{what}_individual": int(index)})
         for what, index, actor in self.method.deployed():
             returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor,
                                                        self.cfg.terl.test_episodes)]
             rec = {"kind": "test", "t": self.t, "stage": 1, "individual": int(index), "actor": what,
                    "generation": self.method.generation - 1, "returns": returns,
-                   "return_mean": float(np.mean(returns))}
+                   "return_mean": float(np.mean(returns)), **beside}
             if due:
                 rec["due_t"] = [int(x) for x in due]
             if final:

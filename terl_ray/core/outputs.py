@@ -5,7 +5,8 @@ through these functions, so every run folder has the same layout:
 
     config.yaml          the resolved config (what the run really used)
     events.jsonl         one JSON record per event (TERL-SPEC, "The event log")
-    tests.csv            t, stage, individual, return_mean, return_std, wall_time
+    tests.csv            t, stage, individual, return_mean, return_std, wall_time (ERL, PDERL: also
+                         rl_return, rl_return_std: the RL agent's own test, not the score)
     learning_curve.png   test return against environment steps
     summary.json         final numbers; written when the run completes
     policy.pt            the deployed actor (TERL's b) as of the last checkpoint (the final one at the end)
@@ -28,6 +29,9 @@ import yaml
 from terl_ray.core.config import GENERATION_ALGOS, RunConfig, section_of, to_dict
 
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
+#: tests.csv columns of ERL and PDERL only: their RL agent's own test at each test point
+#: (mean and std of its returns), recorded beside the champion's, never the method's score.
+RL_TEST_COLUMNS = ["rl_return", "rl_return_std"]
 
 
 def _num(x: Any) -> float:
@@ -156,6 +160,9 @@ def test_rows(events: Iterable[dict]) -> list[dict]:
                 "return_std": float(np.std([_num(x) for x in e.get("returns") or [None]])),
                 "wall_time": float(e.get("wall_time", float("nan"))),
             })
+            if "rl_return" in e:  # ERL's and PDERL's RL agent, tested beside the champion
+                rows[-1]["rl_return"] = _num(e.get("rl_return"))
+                rows[-1]["rl_return_std"] = float(np.std([_num(x) for x in e.get("rl_returns") or [None]]))
     return rows
 
 
@@ -304,9 +311,12 @@ def write_tests_csv(run_dir: str | Path, events: Iterable[dict]) -> Path:
     path = Path(run_dir) / "tests.csv"
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=TEST_COLUMNS)
+        rows = test_rows(events)
+        # ERL's and PDERL's logs add the RL agent's own test (two columns no other method has)
+        extra = [c for c in RL_TEST_COLUMNS if any(c in r for r in rows)]
+        w = csv.DictWriter(fh, fieldnames=[*TEST_COLUMNS, *extra], restval="")
         w.writeheader()
-        for r in test_rows(events):
+        for r in rows:
             w.writerow(r)
     os.replace(tmp, path)
     return path

@@ -143,7 +143,7 @@ def check_erl_log(events: list[dict], pop_size: int, num_evals: int, elite_fract
     def deployed(g):
         return "champion", g["champion"]
 
-    out = check_protocol(events, total_steps, test_every, deployed, complete=complete)
+    out = check_protocol(events, total_steps, test_every, deployed, complete=complete, also=("rl", k))
     out.update(injections=injections, updates=updates_total)
     return out
 

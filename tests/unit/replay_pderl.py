@@ -132,7 +132,8 @@ def check_pderl_log(events: list[dict], pop_size: int, num_evals: int, elite_fra
         expect(ev["memory_after"] == m, "memories after the injection", idx, ev)
         prev = ev
 
-    out = check_protocol(events, total_steps, test_every, lambda g: ("champion", g["champion"]), complete=complete)
+    out = check_protocol(events, total_steps, test_every, lambda g: ("champion", g["champion"]), complete=complete,
+                         also=("rl", k))  # the RL agent's own test, beside the champion's
     out.update(injections=injections, updates=updates_total, distillations=distillations, mutations=mutations)
     return out
 

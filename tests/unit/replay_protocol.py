@@ -19,11 +19,14 @@ def expect(cond: bool, msg: str, idx: int, ev: dict) -> None:
         raise ReplayError(f"event #{idx} {short!r}: {msg}")
 
 
-def check_protocol(events: list[dict], total_steps: int, test_every: int, deployed, complete: bool = True) -> dict:
+def check_protocol(events: list[dict], total_steps: int, test_every: int, deployed, complete: bool = True,
+                   also: tuple[str, int] | None = None) -> dict:
     """Steps, budget and tests. ``deployed(gen_record) -> (actor, individual)`` (or a list
     of them: a method that deploys several actors, like ERL-Re2, writes one test record
     each, in that order, at the same step) says what the tests after that generation must
-    have tested. Returns counts."""
+    have tested. ``also`` = (name, individual): an actor tested at every test point but not
+    deployed (ERL's and PDERL's RL agent), whose returns every test record carries as
+    ``<name>_returns`` / ``<name>_return`` / ``<name>_individual``. Returns counts."""
     t = 0
     gen = -1
     last_gen = None
@@ -90,6 +93,16 @@ def check_protocol(events: list[dict], total_steps: int, test_every: int, deploy
             expect(ev["generation"] == gen, "test of the wrong generation", idx, ev)
             expect(math.isclose(ev["return_mean"], sum(ev["returns"]) / len(ev["returns"]), rel_tol=1e-9, abs_tol=1e-9),
                    "return_mean is not the mean", idx, ev)
+            if also is not None:
+                name, ind = also
+                got = ev.get(f"{name}_returns")
+                expect(ev.get(f"{name}_individual") == ind and isinstance(got, list) and len(got) == len(ev["returns"])
+                       and isinstance(ev.get(f"{name}_return"), float)
+                       and math.isclose(ev[f"{name}_return"], sum(got) / len(got), rel_tol=1e-9, abs_tol=1e-9),
+                       f"the test of {name} (individual {ind}) is missing or not the mean of its returns", idx, ev)
+            else:
+                expect(not any(k_.endswith("_return") for k_ in ev), "a test of an actor the method does not name",
+                       idx, ev)
             if pos:
                 n_tests += 1
                 continue

@@ -115,6 +115,39 @@ def test_the_start_record_logs_the_injection_period(erl_run):
     assert [g["generation"] for g in gens if g["injected"] is not None] == [1]
 
 
+def test_erl_tests_its_rl_agent_beside_the_champion(erl_run, tmp_path):
+    """Every test round also tests the RL agent's own actor (individual k, its own test env):
+    recorded as rl_return in the log and tests.csv, never as the method's score."""
+    import csv
+
+    from terl_ray.core.outputs import RL_TEST_COLUMNS, TEST_COLUMNS, summarise, write_tests_csv
+
+    cfg, _, ev, _ = erl_run
+    tests = [e for e in ev if e["kind"] == "test"]
+    assert all(e["actor"] == "champion" and e["rl_individual"] == 4 and len(e["rl_returns"]) == 2
+               and e["rl_return"] == pytest.approx(np.mean(e["rl_returns"])) for e in tests)
+    assert len({e["t"] for e in tests}) == len(tests)  # one record per test point, as before
+    rows = list(csv.DictReader(open(write_tests_csv(tmp_path, ev))))
+    assert list(rows[0]) == TEST_COLUMNS + RL_TEST_COLUMNS and len(rows) == len(tests)
+    assert [float(r["rl_return"]) for r in rows] == pytest.approx([e["rl_return"] for e in tests])
+    assert [float(r["return_mean"]) for r in rows] == pytest.approx([e["return_mean"] for e in tests])
+    assert summarise(cfg, ev, 1.0)["final_return"] == pytest.approx(tests[-1]["return_mean"])
+    bad = [dict(e) for e in ev]
+    next(e for e in bad if e["kind"] == "test").pop("rl_return")
+    with pytest.raises(ReplayError, match="test of rl"):
+        replay_erl(bad, cfg)
+
+
+def test_cemrl_tests_csv_keeps_its_columns(cem_run, tmp_path):
+    import csv
+
+    from terl_ray.core.outputs import TEST_COLUMNS, write_tests_csv
+
+    _, _, ev, _ = cem_run
+    assert not any("rl_return" in e for e in ev if e["kind"] == "test")
+    assert list(next(csv.DictReader(open(write_tests_csv(tmp_path, ev))))) == TEST_COLUMNS
+
+
 def test_erl_per_task_settings_replay():
     cfg = cfg_of("erl", **{"env": "Pendulum-v1", "erl.pop_size": 4, "erl.num_evals": 2, "erl.elite_fraction": 0.5,
                            "erl.synch_period": 1, "total_steps": 2000, "checkpoint_every": 0})
