@@ -38,7 +38,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -53,6 +53,19 @@ def actor_layout(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> lis
     for a, b in zip(dims, dims[1:]):
         out += [(b, a), (b,)]
     return out
+
+
+def run_actor_layout(cfg: Any, obs_dim: int, act_dim: int) -> list[tuple[int, ...]]:
+    """The layout of a run's actors: TD3's (:func:`actor_layout` on ``td3.hidden_sizes``),
+    or for ``erl.actor`` / ``pderl.actor: authors`` the authors' 128-128 LayerNorm actor
+    (:func:`terl_ray.core.erl_actor.authors_layout`)."""
+    from terl_ray.core.config import actor_arch
+
+    if actor_arch(cfg) == "authors":
+        from terl_ray.core.erl_actor import authors_layout
+
+        return authors_layout(obs_dim, act_dim)
+    return actor_layout(obs_dim, act_dim, cfg.td3.hidden_sizes)
 
 
 def _views(x: np.ndarray, layout: Layout) -> list[np.ndarray]:
@@ -639,6 +652,7 @@ __all__ = [
     "MutationParams",
     "PDERLEpoch",
     "actor_layout",
+    "run_actor_layout",
     "cem_weights",
     "cut_champion",
     "digest",

@@ -3,7 +3,10 @@
 ``crisbodnar/pderl`` (read, not copied): ``core/mod_neuro_evo.py`` ``SSNE.distilation_crossover``
 and ``SSNE.proximal_mutate``, ``core/ddpg.py`` ``GeneticAgent.update_parameters`` (the
 imitation step). Everything here takes flat float32 vectors in ``terl_ray.core.td3.Actor``'s
-layout (:func:`terl_ray.algorithms.operators.actor_layout`), numpy arrays of states and a
+layout (:func:`terl_ray.algorithms.operators.actor_layout`), or with ``arch`` 'authors' in
+the authors' LayerNorm actor's (:mod:`terl_ray.core.erl_actor`; LayerNorm's gamma and beta
+are 1-D, so the proximal mutation leaves them as it leaves the biases, as the authors'
+genome excludes them), numpy arrays of states and a
 ``numpy.random.Generator`` (or a seed), and returns new arrays; no Ray, no learner. Each
 runs where it is asked to (an EA member's worker; the targets on the RL agent, which holds
 the critic).
@@ -46,9 +49,14 @@ def _flat(params: Sequence[torch.Tensor]) -> np.ndarray:
     return torch.cat([p.detach().reshape(-1) for p in params]).numpy().astype(np.float32)
 
 
-def normalised_policy(params: Sequence[torch.Tensor], obs: torch.Tensor) -> torch.Tensor:
+def normalised_policy(params: Sequence[torch.Tensor], obs: torch.Tensor, arch: str = "td3") -> torch.Tensor:
     """``tanh`` of the actor's MLP (ReLU between layers), before scaling to the action box:
-    ``terl_ray.core.td3.Actor`` without its last ``* scale + bias``."""
+    ``terl_ray.core.td3.Actor`` without its last ``* scale + bias``. ``arch`` 'authors':
+    the authors' LayerNorm tanh actor (:func:`terl_ray.core.erl_actor.authors_normalised`)."""
+    if arch == "authors":
+        from terl_ray.core.erl_actor import authors_normalised
+
+        return authors_normalised(params, obs)
     h = obs
     pairs = list(zip(params[0::2], params[1::2]))
     for k, (w, b) in enumerate(pairs):
@@ -58,10 +66,10 @@ def normalised_policy(params: Sequence[torch.Tensor], obs: torch.Tensor) -> torc
     return torch.tanh(h)
 
 
-def policy_actions(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.ndarray:
+def policy_actions(x: np.ndarray, layout: Layout, obs: np.ndarray, arch: str = "td3") -> np.ndarray:
     """Normalised actions of the flat actor ``x`` on ``obs`` (no gradients)."""
     with torch.no_grad():
-        return normalised_policy(_tensors(x, layout, False), _obs(obs)).numpy()
+        return normalised_policy(_tensors(x, layout, False), _obs(obs), arch).numpy()
 
 
 # --------------------------------------------------------------------------- distillation crossover
@@ -77,10 +85,10 @@ def distillation_targets(a1: np.ndarray, a2: np.ndarray, q1: np.ndarray, q2: np.
 
 
 def choose_targets(x1: np.ndarray, x2: np.ndarray, layout: Layout, obs: np.ndarray,
-                   q1_of: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+                   q1_of: Callable[[np.ndarray, np.ndarray], np.ndarray], arch: str = "td3") -> np.ndarray:
     """The targets of :func:`distillation_targets` with ``q1_of(obs, normalised actions)``
     the RL critic (our TD3's Q1; it scales the actions to the box itself)."""
-    a1, a2 = policy_actions(x1, layout, obs), policy_actions(x2, layout, obs)
+    a1, a2 = policy_actions(x1, layout, obs, arch), policy_actions(x2, layout, obs, arch)
     return distillation_targets(a1, a2, q1_of(obs, a1), q1_of(obs, a2))
 
 
@@ -91,7 +99,7 @@ def imitation_loss(a: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 def distill(child: np.ndarray, layout: Layout, obs: np.ndarray, targets: np.ndarray, rng: np.random.Generator,
-            epochs: int = 12, batch_size: int = 128, lr: float = 1e-3) -> tuple[np.ndarray, dict]:
+            epochs: int = 12, batch_size: int = 128, lr: float = 1e-3, arch: str = "td3") -> tuple[np.ndarray, dict]:
     """``SSNE.distilation_crossover``'s training of the child (a copy of the less fit parent,
     ``hard_update(new_agent.actor, gene2.actor)``) from a fresh ``Adam(lr=1e-3)``:
     ``epochs`` (12) passes of ``len(memory) // batch`` steps, ``batch = min(128, len)``,
@@ -110,21 +118,22 @@ def distill(child: np.ndarray, layout: Layout, obs: np.ndarray, targets: np.ndar
     for _ in range(int(epochs)):
         for _ in range(iters):
             idx = torch.as_tensor(rng.choice(n, size=bs, replace=False))
-            a = normalised_policy(params, obs_t[idx])
+            a = normalised_policy(params, obs_t[idx], arch)
             loss = imitation_loss(a, tgt_t[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
             if not mses:
                 mses.append(float(torch.mean((a.detach() - tgt_t[idx]) ** 2)))
-    last = float(torch.mean((normalised_policy(params, obs_t[idx]).detach() - tgt_t[idx]) ** 2)) if iters else None
+    last = (float(torch.mean((normalised_policy(params, obs_t[idx], arch).detach() - tgt_t[idx]) ** 2))
+            if iters else None)
     return _flat(params), {"steps": int(epochs) * iters, "mse_first": mses[0] if mses else None, "mse_last": last}
 
 
 # --------------------------------------------------------------------------- proximal mutation
 
 
-def output_sensitivity(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.ndarray:
+def output_sensitivity(x: np.ndarray, layout: Layout, obs: np.ndarray, arch: str = "td3") -> np.ndarray:
     """``SSNE.proximal_mutate``'s ``scaling`` before its floors: for every weight-matrix entry
     w (biases excluded, as ``extract_parameters`` excludes every tensor that is not 2-D),
     ``sqrt(sum_k (sum_b d a_bk / d w)^2)``: one backward pass per action dimension k with
@@ -132,7 +141,7 @@ def output_sensitivity(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.nda
     al.'s safe mutations). Flat over the weight matrices in layout order."""
     params = _tensors(x, layout, True)
     weights = [p for p in params if p.dim() == 2]
-    out = normalised_policy(params, _obs(obs))
+    out = normalised_policy(params, _obs(obs), arch)
     rows = []
     for k in range(out.shape[1]):
         g = torch.autograd.grad(out[:, k].sum(), weights, retain_graph=True)
@@ -142,13 +151,13 @@ def output_sensitivity(x: np.ndarray, layout: Layout, obs: np.ndarray) -> np.nda
 
 
 def proximal_mutation(x: np.ndarray, layout: Layout, obs: np.ndarray, mag: float, rng: np.random.Generator,
-                      floor: float = 0.01) -> tuple[np.ndarray, dict]:
+                      floor: float = 0.01, arch: str = "td3") -> tuple[np.ndarray, dict]:
     """``SSNE.proximal_mutate``: ``delta ~ N(0, mag^2)`` per weight-matrix entry, divided by
     the sensitivity :func:`output_sensitivity` on ``obs`` (the member's recent states, at
     most ``mutation_batch_size`` = 256 of them), where a sensitivity of exactly 0 counts as
     1 and any other below ``floor`` (0.01) as ``floor``; biases are left as they are.
     Returns (mutant, {"mean_abs_change", "scaling_min", "scaling_max"})."""
-    scaling = output_sensitivity(x, layout, obs).astype(np.float32)
+    scaling = output_sensitivity(x, layout, obs, arch).astype(np.float32)
     scaling[scaling == 0] = 1.0
     scaling[scaling < floor] = floor
     delta = (rng.standard_normal(scaling.size) * mag).astype(np.float32) / scaling

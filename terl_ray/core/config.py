@@ -224,6 +224,11 @@ class ERLConfig:
     rl_sigma: float = 0.1
     """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
     the authors' DDPG used OU noise, theta 0.15, sigma 0.2, scale 0.3)."""
+    actor: str = "td3"
+    """Architecture of every actor (EA members and the RL agent's): 'td3' (TD3's actor,
+    td3.hidden_sizes ReLU, today's default) or 'authors' (the authors' ddpg.py Actor:
+    128-128 tanh with their LayerNorm, the one their operators were tuned on). The critic
+    and the rest of the learner are TD3's either way."""
 
 
 #: run_erl.py ``Parameters``: the values that depend on the task (by gymnasium id without
@@ -364,6 +369,10 @@ class PDERLConfig:
     rl_sigma: float = 0.1
     """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
     the authors' DDPG used OU noise)."""
+    actor: str = "td3"
+    """Architecture of every actor (members and the RL agent's): 'td3' (TD3's actor,
+    td3.hidden_sizes ReLU, today's default) or 'authors' (their ddpg.py Actor: 128-128 tanh
+    with their LayerNorm, ls = 128). The critic and the rest of the learner are TD3's."""
 
 
 #: parameters.py ``Parameters``: the values that depend on the task (gymnasium id without
@@ -544,6 +553,16 @@ ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
 #: Population methods run by the generation loop (terl_ray.core.generations).
 GENERATION_ALGOS = ("erl", "cemrl", "pderl", "erl-re2")
 SAC_REPLAYS = ("uniform", "prioritized")
+#: Actor architectures of ERL and PDERL (``erl.actor``, ``pderl.actor``).
+ERL_ACTORS = ("td3", "authors")
+
+
+def actor_arch(cfg: "RunConfig") -> str:
+    """The actor architecture of a run: 'authors' for ERL / PDERL with ``actor: authors``,
+    else 'td3' (every other method's actor is TD3's, ERL-Re2's its own)."""
+    if cfg.algo in ("erl", "pderl"):
+        return getattr(cfg, cfg.algo).actor
+    return "td3"
 
 
 def _fail(path: str, value: Any, fix: str) -> None:
@@ -648,6 +667,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.algo == "erl-re2" and t.random_steps:
         _fail("td3.random_steps", t.random_steps, "use 0 with algo 'erl-re2': its RL agent takes uniform random "
               "actions for its first td3.learning_starts steps itself (the authors' init_steps)")
+    if actor_arch(cfg) == "authors" and t.cuda_graphs:
+        _fail("td3.cuda_graphs", t.cuda_graphs, f"{cfg.algo}.actor 'authors' runs eagerly: set td3.cuda_graphs: false")
     if cfg.algo in GENERATION_ALGOS and t.random_steps:
         _fail("td3.random_steps", t.random_steps, f"use 0 with algo {cfg.algo!r} (its authors take no random steps)")
     return cfg
@@ -675,6 +696,13 @@ def _validate_erl(e: ERLConfig) -> None:
             _fail(f"erl.{name}", getattr(e, name), "use a non-negative strength")
     if not e.weight_clamp > 0:
         _fail("erl.weight_clamp", e.weight_clamp, "use a positive bound (authors: 1000000)")
+    _validate_actor("erl", e.actor)
+
+
+def _validate_actor(section: str, actor: str) -> None:
+    if actor not in ERL_ACTORS:
+        _fail(f"{section}.actor", actor, "choose 'td3' (TD3's 256-256 ReLU actor, the default) or 'authors' "
+              "(the authors' 128-128 tanh actor with LayerNorm)")
 
 
 def _validate_cemrl(c: CEMRLConfig) -> None:
@@ -727,6 +755,7 @@ def _validate_pderl(p: PDERLConfig) -> None:
             _fail(f"pderl.{name}", getattr(p, name), "use a positive integer")
     if p.genetic_memory < 2:
         _fail("pderl.genetic_memory", p.genetic_memory, "use at least 2 transitions (authors: 8000)")
+    _validate_actor("pderl", p.actor)
 
 
 def _validate_erl_re2(e: ERLRe2Config) -> None:
@@ -920,6 +949,8 @@ def field_help(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "ERL_ACTORS",
+    "actor_arch",
     "CEMRLConfig",
     "ERLRe2Config",
     "PDERLConfig",

@@ -63,7 +63,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from terl_ray.algorithms import method_class
-from terl_ray.algorithms.operators import actor_layout
+from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
 from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
@@ -249,7 +249,7 @@ class GenerationLoop:
         if population.n != population_size(cfg):
             raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
         spec = check_env(cfg.env)
-        self.method = method_class(cfg.algo)(cfg, actor_layout(spec.obs_dim, spec.act_dim, cfg.td3.hidden_sizes))
+        self.method = method_class(cfg.algo)(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
         self.ops = Ops(self)
         self.max_episode_steps = spec.max_episode_steps
         self.last_episode_steps: int | None = None  # of the last episode run one at a time

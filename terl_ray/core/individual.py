@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from terl_ray.core.config import RunConfig
+from terl_ray.core.config import RunConfig, actor_arch
 from terl_ray.core.errors import NonFiniteError
 from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
 from terl_ray.core.procinfo import peak_rss_mib
@@ -83,6 +83,11 @@ class Individual:
 
             self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
                                          cfg.td3.device, seeds["net"])
+        elif actor_arch(cfg) == "authors":  # ERL's / PDERL's authors' actor, TD3's critic
+            from terl_ray.core.erl_actor import AuthorsActorLearner
+
+            self.learner = AuthorsActorLearner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3,
+                                               seeds["net"])
         else:
             self.learner = TD3Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3, seeds["net"])
         self.episodes = 0
@@ -266,13 +271,13 @@ class Individual:
         """PDERL's imitation targets on the RL agent, which holds the critic: for each
         (better parent, other parent, states), each state's normalised action of the parent
         whose action Q1 values higher (:func:`~terl_ray.algorithms.pderl_operators.choose_targets`)."""
-        from terl_ray.algorithms.operators import actor_layout
+        from terl_ray.algorithms.operators import run_actor_layout
         from terl_ray.algorithms.pderl_operators import choose_targets
 
         lrn = self.learner
         if lrn.critic is None:
             raise RuntimeError("this individual released its critic: only the RL agent chooses PDERL's targets")
-        layout = actor_layout(self.spec.obs_dim, self.spec.act_dim, self.cfg.td3.hidden_sizes)
+        layout, arch = run_actor_layout(self.cfg, self.spec.obs_dim, self.spec.act_dim), actor_arch(self.cfg)
         low, high = np.asarray(self.spec.act_low, np.float32), np.asarray(self.spec.act_high, np.float32)
         scale, bias = (high - low) / 2, (high + low) / 2
 
@@ -286,7 +291,7 @@ class Individual:
         for x1, x2, states in jobs:
             for x in (x1, x2):
                 self._check_finite("actor weights received", x)
-            out.append(choose_targets(x1, x2, layout, states, q1_of))
+            out.append(choose_targets(x1, x2, layout, states, q1_of, arch))
         return out
 
     @_busy
@@ -296,20 +301,20 @@ class Individual:
         proximal mutation (when it has ``mutation_states``), with numpy draws seeded by
         ``job["seed"]`` (:mod:`terl_ray.algorithms.pderl_operators`). Returns ``{"x": the
         new actor, "stats": what each operator did}``."""
-        from terl_ray.algorithms.operators import actor_layout
+        from terl_ray.algorithms.operators import run_actor_layout
         from terl_ray.algorithms.pderl_operators import distill, proximal_mutation
 
-        layout = actor_layout(self.spec.obs_dim, self.spec.act_dim, self.cfg.td3.hidden_sizes)
+        layout, arch = run_actor_layout(self.cfg, self.spec.obs_dim, self.spec.act_dim), actor_arch(self.cfg)
         rng = np.random.default_rng(int(job["seed"]))
         x = np.asarray(job["x"], np.float32)
         self._check_finite("actor weights received", x)
         stats: dict[str, Any] = {}
         if "targets" in job:
             x, stats["distillation"] = distill(x, layout, job["states"], job["targets"], rng, settings["distil_epochs"],
-                                               settings["distil_batch_size"], settings["distil_lr"])
+                                               settings["distil_batch_size"], settings["distil_lr"], arch)
         if "mutation_states" in job:
             x, stats["mutation"] = proximal_mutation(x, layout, job["mutation_states"], settings["mutation_mag"], rng,
-                                                     settings["sensitivity_floor"])
+                                                     settings["sensitivity_floor"], arch)
         self._check_finite("actor weights", x)
         return {"x": x, "stats": stats}
 

@@ -11,7 +11,9 @@ The deployed actor is what a method's tests run: TERL's (and TD3's) tested indiv
 ERL's and PDERL's champion, CEM-RL's mean actor, and ERL-Re2's better of its champion and
 its RL agent in the last test (its champion between tests). Every method's actor is the
 TD3 MLP (``arch`` "mlp") except ERL-Re2's, the shared encoder plus a linear head
-(``arch`` "encoder_head", :mod:`terl_ray.core.erl_re2_learner`).
+(``arch`` "encoder_head", :mod:`terl_ray.core.erl_re2_learner`), and ERL's / PDERL's with
+``actor: authors``, the authors' 128-128 LayerNorm tanh actor (``arch`` "authors",
+:mod:`terl_ray.core.erl_actor`).
 
 A file is ``torch.save`` of plain data (ints, floats, strings, lists, a dict of float32
 tensors), so ``torch.load(..., weights_only=True)`` reads it: no pickled code runs.
@@ -35,10 +37,13 @@ FORMAT = "terl_ray.core.policy/1"
 #: ERL-Re2's encoder + head files: a format of their own, so that a terl_ray from before
 #: them refuses such a file in one line instead of failing to load it as an MLP.
 FORMAT_ENCODER_HEAD = "terl_ray.core.policy/2"
-FORMATS = (FORMAT, FORMAT_ENCODER_HEAD)
+#: ERL's / PDERL's authors' actor (``actor: authors``, :mod:`terl_ray.core.erl_actor`): a
+#: format of its own for the same reason.
+FORMAT_AUTHORS = "terl_ray.core.policy/3"
+FORMATS = (FORMAT, FORMAT_ENCODER_HEAD, FORMAT_AUTHORS)
 
 #: The actor architectures a policy file may hold.
-ARCHS = ("mlp", "encoder_head")
+ARCHS = ("mlp", "encoder_head", "authors")
 
 
 def actor_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int,
@@ -116,6 +121,35 @@ def encoder_head_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int, e
     return {k: v.clone() for k, v in m.state_dict().items() if k not in ("scale", "bias")}
 
 
+def authors_actor_module(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int], scale: np.ndarray,
+                         bias: np.ndarray):
+    """ERL's / PDERL's authors' actor as a module, built from a forked RNG (the caller's
+    stays as it was; the weights are replaced next)."""
+    import torch
+
+    from terl_ray.core.erl_actor import AuthorsActor
+
+    with torch.random.fork_rng(devices=[]):
+        return AuthorsActor(int(obs_dim), int(act_dim), scale, bias, [int(h) for h in hidden_sizes])
+
+
+def authors_state_from_flat(flat: np.ndarray, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> dict[str, Any]:
+    """The authors' actor's weights (``net.*``) from its flat vector (``get_actor_flat``)."""
+    import torch
+    from torch import nn
+
+    one = np.ones(int(act_dim), np.float32)
+    m = authors_actor_module(obs_dim, act_dim, hidden_sizes, one, 0 * one)
+    flat = np.asarray(flat, np.float32)
+    need = sum(p.numel() for p in m.parameters())
+    if flat.shape != (need,):
+        raise ValueError(f"actor vector has shape {flat.shape}, expected ({need},) for the authors' actor "
+                         f"{[int(obs_dim), *map(int, hidden_sizes), int(act_dim)]}")
+    with torch.no_grad():
+        nn.utils.vector_to_parameters(torch.from_numpy(flat.copy()), m.parameters())
+    return {k: v.clone() for k, v in m.state_dict().items() if k not in ("scale", "bias")}
+
+
 def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int],
                   act_low: Sequence[float], act_high: Sequence[float], arch: str = "mlp",
                   layer_norm: bool = False, **meta: Any) -> dict[str, Any]:
@@ -131,11 +165,14 @@ def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hid
     if arch == "mlp":
         actor = actor_state_from_flat(flat, obs_dim, act_dim, hidden_sizes)
         extra: dict[str, Any] = {}
+    elif arch == "authors":
+        actor = authors_state_from_flat(flat, obs_dim, act_dim, hidden_sizes)
+        extra = {"arch": arch}
     else:
         actor = encoder_head_state_from_flat(flat, obs_dim, act_dim, hidden_sizes, layer_norm)
         extra = {"arch": arch, "layer_norm": bool(layer_norm)}
     return {
-        "format": FORMAT if arch == "mlp" else FORMAT_ENCODER_HEAD,
+        "format": {"mlp": FORMAT, "authors": FORMAT_AUTHORS}.get(arch, FORMAT_ENCODER_HEAD),
         "env": str(env_id),
         "obs_dim": int(obs_dim),
         "act_dim": int(act_dim),
@@ -151,9 +188,15 @@ def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hid
 def run_policy_record(cfg: Any, spec: Any, flat: np.ndarray, **meta: Any) -> dict[str, Any]:
     """The policy record of a run's actor ``flat`` (``cfg``: its ``RunConfig``, ``spec``:
     its ``EnvSpec``): the architecture follows ``cfg.algo``."""
+    from terl_ray.core.config import actor_arch
+
     if cfg.algo == "erl-re2":
         shape: dict[str, Any] = {"hidden_sizes": cfg.erl_re2.encoder_sizes, "arch": "encoder_head",
                                  "layer_norm": cfg.erl_re2.layer_norm}
+    elif actor_arch(cfg) == "authors":
+        from terl_ray.core.erl_actor import AUTHORS_HIDDEN
+
+        shape = {"hidden_sizes": AUTHORS_HIDDEN, "arch": "authors"}
     else:
         shape = {"hidden_sizes": cfg.td3.hidden_sizes}
     return policy_record(flat, spec.env_id, spec.obs_dim, spec.act_dim, act_low=spec.act_low,
@@ -236,7 +279,8 @@ class Policy:
         obs_dim, act_dim: observation and action sizes.
         hidden_sizes: the MLP's hidden layers, or for ``arch`` "encoder_head" (ERL-Re2)
             the encoder's layers.
-        arch: "mlp" (the TD3 actor) or "encoder_head" (ERL-Re2's encoder and head).
+        arch: "mlp" (the TD3 actor), "encoder_head" (ERL-Re2's encoder and head) or "authors"
+            (ERL's / PDERL's authors' actor).
         action_low, action_high: the action bounds (float32 arrays).
         info: the rest of the file: ``which`` ('final' / 'best'), ``t`` (steps when it
             was saved), ``individual``, ``return_mean`` (of its test), ``algo``, ``seed``,
@@ -267,6 +311,8 @@ class Policy:
         if self.arch == "encoder_head":
             self._actor = encoder_head_actor(self.obs_dim, self.act_dim, self.hidden_sizes,
                                                  bool(record.get("layer_norm", False)), scale, bias)
+        elif self.arch == "authors":
+            self._actor = authors_actor_module(self.obs_dim, self.act_dim, self.hidden_sizes, scale, bias)
         else:
             # Construction draws random initial weights: from a forked RNG, so loading a
             # policy leaves the caller's torch RNG as it was. The weights are replaced next.
