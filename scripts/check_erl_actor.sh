@@ -15,9 +15,16 @@
 # results/erl-actor-100k/Hopper-v5/<algo>-<actor>-s<seed>/ (scripts/collect_result.sh), and a
 # run already collected there is skipped.
 #
-# Cost (estimated from 2,000-step in-process timings, docs/erl-family.md): see the
-# "Cost" lines the lead's note gives; about 100k TD3 updates of the RL agent plus ~100k
-# environment steps of inference per run.
+# Cost, per run: ~90,000 TD3 updates of the RL agent (one per step after learning starts at
+# 10,000) and 100,000 inference steps plus the tests. Measured 2026-12-18 on the loaded 2-core
+# development machine (load average ~8): a 2,000-step in-process ERL run on Hopper-v5 took
+# 7.6 CPU-s (one generation, 2,015 steps, cut at the budget; startup of 11 individuals
+# included); one TD3 update at batch 256 took 15.3 CPU-ms with TD3's actor and 15.0 with the
+# authors' (same critic; ~5 ms on a quiet core, docs/performance.md). So ~90,000 x 5-15 ms =
+# 8-23 CPU-min of updates a run, the rollouts and tests a few CPU-min more; on a quiet
+# 2-core machine ERL ran Hopper at 146 env steps/s (docs/erl-family.md, 20k steps), i.e.
+# ~12 min wall a run. The 6 ERL runs: ~1.2-2.5 CPU-hours, ~1.2 h wall on a quiet machine;
+# PDERL's 6 (152 env steps/s there, plus its distillations): about as much again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 budget=100000
