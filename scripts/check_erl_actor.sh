@@ -20,7 +20,7 @@
 # development machine (load average ~8): a 2,000-step in-process ERL run on Hopper-v5 took
 # 7.6 CPU-s (one generation, 2,015 steps, cut at the budget; startup of 11 individuals
 # included); one TD3 update at batch 256 took 15.3 CPU-ms with TD3's actor and 15.0 with the
-# authors' (same critic; ~5 ms on a quiet core, docs/performance.md). So ~90,000 x 5-15 ms =
+# authors' (same critic; 5.1 ms on an idle core, docs/configuration.md). So ~90,000 x 5-15 ms =
 # 8-23 CPU-min of updates a run, the rollouts and tests a few CPU-min more; on a quiet
 # 2-core machine ERL ran Hopper at 146 env steps/s (docs/erl-family.md, 20k steps), i.e.
 # ~12 min wall a run. The 6 ERL runs: ~1.2-2.5 CPU-hours, ~1.2 h wall on a quiet machine;
