@@ -30,7 +30,8 @@ Differences from the authors' code (also in the README):
 - the RL learner is our TD3 (256-256 ReLU, TERL's TD3 settings, Gaussian exploration
   noise ``erl.rl_sigma``) instead of their DDPG (128-128 tanh with layer norm, OU noise,
   lr 5e-5 / 5e-4, tau 0.001, batch 128); the EA actors have the RL actor's architecture,
-  so the RL actor can be injected;
+  so the RL actor can be injected (``erl.actor: authors`` gives them all the authors'
+  128-128 tanh actor with LayerNorm, :mod:`terl_ray.core.erl_actor`, on TD3's critic);
 - the learning threshold is ``td3.learning_starts`` (theirs: 5 x batch size = 640);
 - the champion that is tested is the fittest actor of the last generation, by the
   project's protocol (every ``terl.test_every`` steps, ``terl.test_episodes`` episodes);
@@ -45,8 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from terl_ray.core.config import RunConfig, erl_settings
-from terl_ray.algorithms.operators import MutationParams, digest, ssne_epoch
+from terl_ray.core.config import RunConfig, erl_injection_period, erl_settings
+from terl_ray.core.errors import BudgetReached
+from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
 
 Event = dict[str, Any]
 
@@ -91,9 +93,12 @@ class ERL:
         build ``pop_size`` fresh ``Actor``s); workers then drop their critics."""
         self.pop = [np.asarray(x, np.float32).copy() for x in ops.get_actors(range(self.k))]
         ops.call_all(range(self.k), "release_critic")
-        return [{"kind": "algorithm", "algo": self.name, "settings": dict(self.settings),
+        s = self.settings
+        return [{"kind": "algorithm", "algo": self.name, "settings": dict(s),
                  "ea_individuals": list(range(self.k)), "rl_individual": self.rl,
-                 "learning_starts": int(self.cfg.td3.learning_starts)}]
+                 "learning_starts": int(self.cfg.td3.learning_starts),
+                 # generations between injections (config.erl_injection_period), once it trains
+                 "injection_period": erl_injection_period(self.k, s["num_evals"], s["synch_period"])}]
 
     def run_generation(self, ops: Any) -> Event:
         """One generation of ``run_erl.py`` ``Agent.train`` (module docstring). Returns its
@@ -103,7 +108,10 @@ class ERL:
         before = [digest(x) for x in self.pop]
         jobs = [ops.rollout(i, s["num_evals"], 0.0, self.pop[i]) for i in range(self.k)]
         jobs.append(ops.rollout(self.rl, 1, s["rl_sigma"], None))
-        res = ops.rollouts(jobs)
+        try:
+            res = ops.rollouts(jobs)
+        except BudgetReached as stop:
+            return self._cut(stop, t0, before, ops.t)
         ea, rl = res[: self.k], res[self.k]
         fitness = [float(r["fitness"]) for r in ea]
         self.num_games += self.k * s["num_evals"] + 1
@@ -139,9 +147,39 @@ class ERL:
         self.generation += 1
         return rec
 
+    def _cut(self, stop: BudgetReached, t0: int, before: list[str], t: int) -> Event:
+        """The generation the budget stopped during its evaluation: the episodes played
+        are recorded, the champion is :func:`~terl_ray.algorithms.operators.cut_champion`'s,
+        and nothing else runs (no epoch, training or injection)."""
+        ea, rl = stop.results[: self.k], stop.results[self.k]
+        fitness = [float(r["fitness"]) if r is not None and r["complete"] else None for r in ea]
+        partial = [float(r["fitness"]) if r is not None else None for r in ea]
+        champ, source = cut_champion(fitness, partial, self.champion_index)
+        if source != "previous":
+            self.champion, self.champion_index = self.pop[champ].copy(), champ
+        self.num_games += sum(int(r["episodes"]) for r in stop.results if r is not None)
+        rec = {
+            "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": t,
+            "cut_by_budget": True, "episodes_skipped": stop.skipped, "fitness": fitness,
+            "member_steps": [int(r["steps"]) if r is not None else 0 for r in ea],
+            "member_returns": [r["returns"] if r is not None else [] for r in ea], "num_evals": self.settings["num_evals"],
+            "rl": None if rl is None else {"individual": self.rl, "fitness": float(rl["fitness"]),
+                                           "steps": int(rl["steps"])},
+            "num_games": self.num_games, "champion": int(self.champion_index), "champion_from": source,
+            "digests_before": before,
+        }
+        self.generation += 1
+        return rec
+
+    def also_tested(self) -> list[tuple[str, int]]:
+        """Tested at every test beside the champion, not reported as the method's score:
+        the RL agent's own actor (the test record's ``rl_return``)."""
+        return [("rl", self.rl)]
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
         """What the tests run: the fittest EA actor of the last generation (its weights
-        as they were evaluated)."""
+        as they were evaluated); after a generation cut by the budget, the champion
+        :func:`~terl_ray.algorithms.operators.cut_champion` says."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
         return [("champion", int(self.champion_index), self.champion)]

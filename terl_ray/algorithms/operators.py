@@ -38,7 +38,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -53,6 +53,19 @@ def actor_layout(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> lis
     for a, b in zip(dims, dims[1:]):
         out += [(b, a), (b,)]
     return out
+
+
+def run_actor_layout(cfg: Any, obs_dim: int, act_dim: int) -> list[tuple[int, ...]]:
+    """The layout of a run's actors: TD3's (:func:`actor_layout` on ``td3.hidden_sizes``),
+    or for ``erl.actor`` / ``pderl.actor: authors`` the authors' 128-128 LayerNorm actor
+    (:func:`terl_ray.core.erl_actor.authors_layout`)."""
+    from terl_ray.core.config import actor_arch
+
+    if actor_arch(cfg) == "authors":
+        from terl_ray.core.erl_actor import authors_layout
+
+        return authors_layout(obs_dim, act_dim)
+    return actor_layout(obs_dim, act_dim, cfg.td3.hidden_sizes)
 
 
 def _views(x: np.ndarray, layout: Layout) -> list[np.ndarray]:
@@ -85,6 +98,37 @@ def rank_descending(fitness: Sequence[float]) -> list[int]:
     """
     asc = sorted(range(len(fitness)), key=lambda i: fitness[i])
     return asc[::-1]
+
+
+def cut_champion(fitness: Sequence[float | None], partial: Sequence[float | None],
+                 previous: int | None) -> tuple[int, str]:
+    """The current champion of a generation the budget stopped during its evaluation
+    (ERL, PDERL, ERL-Re2; ``docs/erl-family.md``, "The budget").
+
+    Args:
+        fitness: each member's fitness, None where its evaluation did not finish.
+        partial: each member's mean return over the episodes it played (None: none).
+        previous: the last complete generation's champion (its index then), or None.
+
+    Returns:
+        (index, source): with every member evaluated, the fittest (``fitness.index(max)``,
+        as a generation chooses it; source "generation"); else the last generation's
+        champion ("previous"): fitnesses are compared within one generation only, as the
+        methods compare them, and a partial ranking would crown whichever members happen
+        to come first in slot order; with no generation before (a budget shorter than one
+        generation), the best mean over the episodes played ("partial"; member 0 if none
+        played, as ERL-Re2's warm-up fitnesses of 0 would choose).
+    """
+    if fitness and all(f is not None for f in fitness):
+        f = [float(x) for x in fitness]
+        return f.index(max(f)), "generation"
+    if previous is not None:
+        return int(previous), "previous"
+    played = [(float(v), i) for i, v in enumerate(partial) if v is not None]
+    if not played:
+        return 0, "partial"
+    best = max(v for v, _ in played)
+    return next(i for v, i in played if v == best), "partial"
 
 
 def num_elites(pop_size: int, elite_fraction: float) -> int:
@@ -608,7 +652,9 @@ __all__ = [
     "MutationParams",
     "PDERLEpoch",
     "actor_layout",
+    "run_actor_layout",
     "cem_weights",
+    "cut_champion",
     "digest",
     "distillation_memory",
     "erl_crossover",

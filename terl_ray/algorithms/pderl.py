@@ -39,7 +39,8 @@ time as the RL agent's training.
 Differences from the authors' code (also in docs/erl-family.md):
 
 - the RL learner is our TD3 (256-256 ReLU, TERL's TD3 settings, Gaussian exploration
-  noise ``pderl.rl_sigma``) instead of their DDPG (128-128 tanh with layer norm, OU noise);
+  noise ``pderl.rl_sigma``) instead of their DDPG (128-128 tanh with layer norm, OU noise;
+  ``pderl.actor: authors`` gives every actor their architecture, :mod:`terl_ray.core.erl_actor`);
   the critic that picks the imitation targets is TD3's Q1;
 - the learning threshold is ``td3.learning_starts`` (theirs: 5 x batch size = 640);
 - the champion is tested by the project's protocol, not 5 episodes per generation;
@@ -56,7 +57,8 @@ from typing import Any
 import numpy as np
 
 from terl_ray.core.config import RunConfig, pderl_settings
-from terl_ray.algorithms.operators import (digest, distillation_memory, memory_add, memory_latest,
+from terl_ray.core.errors import BudgetReached
+from terl_ray.algorithms.operators import (cut_champion, digest, distillation_memory, memory_add, memory_latest,
                                            pderl_epoch_plan, pderl_replace_index)
 
 Event = dict[str, Any]
@@ -102,7 +104,8 @@ class PDERL:
         ops.call_all(range(self.k), "release_critic")
         return [{"kind": "algorithm", "algo": self.name, "settings": dict(self.settings),
                  "ea_individuals": list(range(self.k)), "rl_individual": self.rl,
-                 "learning_starts": int(self.cfg.td3.learning_starts)}]
+                 "learning_starts": int(self.cfg.td3.learning_starts),
+                 "injection_period": int(self.settings["synch_period"])}]  # generations, counted from 1
 
     def run_generation(self, ops: Any) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""
@@ -112,7 +115,10 @@ class PDERL:
         mem_before = [len(m) for m in self.memories]
         jobs = [ops.rollout(i, s["num_evals"], 0.0, self.pop[i], keep_obs=True) for i in range(k)]
         jobs.append(ops.rollout(self.rl, 1, s["rl_sigma"], None, keep_obs=True))
-        res = ops.rollouts(jobs)
+        try:
+            res = ops.rollouts(jobs)
+        except BudgetReached as stop:
+            return self._cut(stop, t0, before, mem_before, ops.t)
         ea, rl = res[:k], res[k]
         mem = [memory_add(self.memories[i], ea[i]["obs"], cap) for i in range(k)]
         self.rl_memory = memory_add(self.rl_memory, rl["obs"], cap)
@@ -179,8 +185,41 @@ class PDERL:
         self.generation += 1
         return rec
 
+    def _cut(self, stop: BudgetReached, t0: int, before: list[str], mem_before: list[int], t: int) -> Event:
+        """The generation the budget stopped during its evaluation: the episodes played
+        are recorded, the champion is :func:`~terl_ray.algorithms.operators.cut_champion`'s,
+        and nothing else runs (no epoch, distillation, training or injection; the genetic
+        memories stay as they were)."""
+        k = self.k
+        ea, rl = stop.results[:k], stop.results[k]
+        fitness = [float(r["fitness"]) if r is not None and r["complete"] else None for r in ea]
+        partial = [float(r["fitness"]) if r is not None else None for r in ea]
+        champ, source = cut_champion(fitness, partial, self.champion_index)
+        if source != "previous":
+            self.champion, self.champion_index = self.pop[champ].copy(), champ
+        rec = {
+            "kind": "generation", "algo": self.name, "generation": self.generation, "t_start": t0, "t": t,
+            "cut_by_budget": True, "episodes_skipped": stop.skipped, "fitness": fitness,
+            "member_steps": [int(r["steps"]) if r is not None else 0 for r in ea],
+            "member_returns": [r["returns"] if r is not None else [] for r in ea],
+            "num_evals": self.settings["num_evals"],
+            "rl": None if rl is None else {"individual": self.rl, "fitness": float(rl["fitness"]),
+                                           "steps": int(rl["steps"])},
+            "champion": int(self.champion_index), "champion_from": source,
+            "memory_before": mem_before, "digests_before": before,
+        }
+        self.generation += 1
+        return rec
+
+    def also_tested(self) -> list[tuple[str, int]]:
+        """Tested at every test beside the champion, not reported as the method's score:
+        the RL agent's own actor (the test record's ``rl_return``)."""
+        return [("rl", self.rl)]
+
     def deployed(self) -> list[tuple[str, int, np.ndarray]]:
-        """What the tests run: the fittest member of the last generation, as evaluated."""
+        """What the tests run: the fittest member of the last generation, as evaluated;
+        after a generation cut by the budget, the champion
+        :func:`~terl_ray.algorithms.operators.cut_champion` says."""
         if self.champion is None:
             raise RuntimeError("no generation has run yet: there is no champion to test")
         return [("champion", int(self.champion_index), self.champion)]

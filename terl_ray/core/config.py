@@ -203,9 +203,12 @@ class ERLConfig:
     """Noise-free episodes per fitness evaluation, their mean is the fitness (run_erl.py:
     Hopper, Reacher 5; Walker2d 3; else 1). None = the task's value."""
     synch_period: int | None = None
-    """The RL actor replaces the worst EA actor when the episode count is a multiple of
-    this (run_erl.py synch_period: Hopper, Ant 1; else 10, i.e. every 10 generations).
-    None = the task's value."""
+    """The RL actor replaces the worst EA actor (once it trains) when the episode count is a
+    multiple of this (run_erl.py synch_period: Hopper, Ant 1; else 10). The count grows by
+    k * num_evals + 1 a generation, so the injection comes every synch_period /
+    gcd(synch_period, k * num_evals + 1) generations (erl_injection_period; 10 for the
+    authors' k = 10 and any num_evals of their table, 1 on Hopper and Ant); the run's
+    ``algorithm`` record logs it. None = the task's value."""
     tournament_size: int = 3
     """Entrants per selection tournament (mod_neuro_evo.py SSNE.epoch: tournament_size=3)."""
     crossover_prob: float = 0.0
@@ -228,6 +231,11 @@ class ERLConfig:
     rl_sigma: float = 0.1
     """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
     the authors' DDPG used OU noise, theta 0.15, sigma 0.2, scale 0.3)."""
+    actor: str = "td3"
+    """Architecture of every actor (EA members and the RL agent's): 'td3' (TD3's actor,
+    td3.hidden_sizes ReLU, today's default) or 'authors' (the authors' ddpg.py Actor:
+    128-128 tanh with their LayerNorm, the one their operators were tuned on). The critic
+    and the rest of the learner are TD3's either way."""
 
 
 #: run_erl.py ``Parameters``: the values that depend on the task (by gymnasium id without
@@ -255,6 +263,16 @@ def erl_settings(cfg: "RunConfig") -> dict[str, Any]:
         if out[k] is None:
             out[k] = v
     return out
+
+
+def erl_injection_period(pop_size: int, num_evals: int, synch_period: int) -> int:
+    """Generations between two injections of ERL's RL actor: ``run_erl.py`` injects when
+    ``num_games % synch_period == 0``, and ``num_games`` grows by ``k * num_evals + 1`` a
+    generation (every EA episode and the RL agent's), so after generation g (from 1) it is
+    ``g * m`` with ``m = k * num_evals + 1``, a multiple of ``synch_period`` exactly when g is
+    a multiple of ``synch_period / gcd(synch_period, m)``. (Only once the RL agent trains.)"""
+    m = int(pop_size) * int(num_evals) + 1
+    return int(synch_period) // math.gcd(int(synch_period), m)
 
 
 @dataclass(frozen=True)
@@ -358,6 +376,10 @@ class PDERLConfig:
     rl_sigma: float = 0.1
     """Gaussian exploration noise of the RL agent's episode, fraction of max_action (TD3's;
     the authors' DDPG used OU noise)."""
+    actor: str = "td3"
+    """Architecture of every actor (members and the RL agent's): 'td3' (TD3's actor,
+    td3.hidden_sizes ReLU, today's default) or 'authors' (their ddpg.py Actor: 128-128 tanh
+    with their LayerNorm, ls = 128). The critic and the rest of the learner are TD3's."""
 
 
 #: parameters.py ``Parameters``: the values that depend on the task (gymnasium id without
@@ -540,6 +562,16 @@ ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
 #: Population methods run by the generation loop (terl_ray.core.generations).
 GENERATION_ALGOS = ("erl", "cemrl", "pderl", "erl-re2")
 SAC_REPLAYS = ("uniform", "prioritized")
+#: Actor architectures of ERL and PDERL (``erl.actor``, ``pderl.actor``).
+ERL_ACTORS = ("td3", "authors")
+
+
+def actor_arch(cfg: "RunConfig") -> str:
+    """The actor architecture of a run: 'authors' for ERL / PDERL with ``actor: authors``,
+    else 'td3' (every other method's actor is TD3's, ERL-Re2's its own)."""
+    if cfg.algo in ("erl", "pderl"):
+        return getattr(cfg, cfg.algo).actor
+    return "td3"
 
 
 def _fail(path: str, value: Any, fix: str) -> None:
@@ -646,6 +678,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.algo == "erl-re2" and t.random_steps:
         _fail("td3.random_steps", t.random_steps, "use 0 with algo 'erl-re2': its RL agent takes uniform random "
               "actions for its first td3.learning_starts steps itself (the authors' init_steps)")
+    if actor_arch(cfg) == "authors" and t.cuda_graphs:
+        _fail("td3.cuda_graphs", t.cuda_graphs, f"{cfg.algo}.actor 'authors' runs eagerly: set td3.cuda_graphs: false")
     if cfg.algo in GENERATION_ALGOS and t.random_steps:
         _fail("td3.random_steps", t.random_steps, f"use 0 with algo {cfg.algo!r} (its authors take no random steps)")
     return cfg
@@ -673,6 +707,13 @@ def _validate_erl(e: ERLConfig) -> None:
             _fail(f"erl.{name}", getattr(e, name), "use a non-negative strength")
     if not e.weight_clamp > 0:
         _fail("erl.weight_clamp", e.weight_clamp, "use a positive bound (authors: 1000000)")
+    _validate_actor("erl", e.actor)
+
+
+def _validate_actor(section: str, actor: str) -> None:
+    if actor not in ERL_ACTORS:
+        _fail(f"{section}.actor", actor, "choose 'td3' (TD3's 256-256 ReLU actor, the default) or 'authors' "
+              "(the authors' 128-128 tanh actor with LayerNorm)")
 
 
 def _validate_cemrl(c: CEMRLConfig) -> None:
@@ -725,6 +766,7 @@ def _validate_pderl(p: PDERLConfig) -> None:
             _fail(f"pderl.{name}", getattr(p, name), "use a positive integer")
     if p.genetic_memory < 2:
         _fail("pderl.genetic_memory", p.genetic_memory, "use at least 2 transitions (authors: 8000)")
+    _validate_actor("pderl", p.actor)
 
 
 def _validate_erl_re2(e: ERLRe2Config) -> None:
@@ -918,6 +960,8 @@ def field_help(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "ERL_ACTORS",
+    "actor_arch",
     "CEMRLConfig",
     "ERLRe2Config",
     "PDERLConfig",
@@ -938,6 +982,7 @@ __all__ = [
     "pderl_settings",
     "section_of",
     "erl_settings",
+    "erl_injection_period",
     "field_help",
     "from_dict",
     "load_yaml",
