@@ -996,7 +996,9 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     for _, r in table.iterrows():
         if r["n_runs"] == 1:
             notes["table"].append(f"{r['env']}: {label(r['variant'])} has a single seed: no std")
-        if r["final_t_min"] != r["final_t_max"]:
+        # (runs of one budget end with the episode that reaches it: a few hundred steps
+        # apart is no difference; more than BUDGET_TOLERANCE is)
+        if r["final_t_max"] > (1 + BUDGET_TOLERANCE) * r["final_t_min"]:
             notes["table"].append(f"{r['env']}: the runs of {label(r['variant'])} end at different steps "
                                   f"({r['final_t_min']:,} to {r['final_t_max']:,})")
     for env, g in table.groupby("env"):

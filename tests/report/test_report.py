@@ -297,3 +297,15 @@ def test_budget_note_only_when_the_last_steps_are_materially_apart(tmp_path, ppo
     assert ("end at different budgets" in md) is noted
     if noted:
         assert "(20,050, 22,000 steps)" in md
+
+
+@pytest.mark.parametrize("s1_end, noted", [(20_150, False), (22_000, True)])
+def test_within_an_arm_the_end_note_only_when_materially_apart(tmp_path, s1_end, noted):
+    # Two seeds of one algorithm: 20,050 and 20,150 end with the episode that reached the
+    # same budget (no note); 22,000 is 10% past the other seed's end (noted).
+    root = tmp_path / "runs"
+    _synthetic_run(root, "td3", 0, 20_050)
+    _synthetic_run(root, "td3", 1, s1_end)
+    report.make_report([root], tmp_path / "out")
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert ("end at different steps" in md) is noted
