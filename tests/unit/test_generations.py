@@ -239,24 +239,13 @@ BUDGET_CASES = {
 
 
 def replay_any(events, cfg, complete=True):
-    from terl_ray.core.config import erl_re2_settings, pderl_settings
-
-    from .replay_erl_re2 import check_erl_re2_log
-    from .replay_pderl import check_pderl_log
-
     if cfg.algo == "erl":
         return replay_erl(events, cfg, complete)
     if cfg.algo == "cemrl":
         return replay_cemrl(events, cfg, complete)
-    if cfg.algo == "pderl":
-        s = pderl_settings(cfg)
-        return check_pderl_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
-                               s["tournament_size"], s["genetic_memory"], cfg.td3.learning_starts,
-                               cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
-    s = erl_re2_settings(cfg)
-    return check_erl_re2_log(events, s["pop_size"], s["num_evals"], s["elite_fraction"], s["synch_period"],
-                             s["init_steps"], s["time_steps"], s["discount"], s["train_min_buffer"],
-                             cfg.td3.buffer_capacity, cfg.total_steps, cfg.terl.test_every, complete=complete)
+    from .test_pderl_erl_re2 import replay  # PDERL's and ERL-Re2's checkers with the run's settings
+
+    return replay(events, cfg, complete)
 
 
 @pytest.mark.parametrize("case", sorted(BUDGET_CASES))
