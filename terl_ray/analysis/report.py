@@ -622,8 +622,16 @@ def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = s
     variants = stat_variants(df["variant"])
     frames = {"final": run_scores(df), "late": run_scores(df, LATE_FRACTION)}
     frames = {k: f[f["variant"].isin(variants)].reset_index(drop=True) for k, f in frames.items()}
+    dropped = []
+    for k, f in frames.items():  # a run whose score is NaN (a non-finite test) cannot enter a bootstrap
+        bad = ~np.isfinite(f["score"].astype(float))
+        if bad.any():
+            dropped += [f"{r['env']} {label(r['variant'])} seed {r['seed']} ({k})" for _, r in f[bad].iterrows()]
+            frames[k] = f[~bad].reset_index(drop=True)
     tasks = env_order(df["env"])
     iqm, notes = stats.iqm_table(frames, variants, tasks, reps, seed)
+    if dropped:
+        notes.append("left out of the statistics, their score not finite: " + ", ".join(dropped))
     if "terl" in variants:
         poi = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps, seed)
     else:

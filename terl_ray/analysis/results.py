@@ -235,6 +235,15 @@ def load_run(run_dir: str | Path) -> pd.DataFrame:
     out = out[COLUMNS].sort_values("t", kind="stable").reset_index(drop=True)
     if out["t"].duplicated().any():
         out = split_actors(out, tests, Path(info["run_dir"]), info)
+    if "rl_return" in tests and tests["rl_return"].notna().any():
+        # ERL / PDERL also test their RL agent at each test point (recorded, never the
+        # method's score): its own series, variant '<algorithm>/rl', as ERL-Re2's RL agent.
+        rows = tests[tests["rl_return"].notna()].sort_values("t", kind="stable")
+        rl = out.set_index("t").loc[rows["t"].astype("int64")].reset_index()[COLUMNS].assign(
+            variant=f"{info['algorithm']}/rl",
+            return_mean=rows["rl_return"].astype(float).to_numpy(),
+            return_std=(rows["rl_return_std"].astype(float).to_numpy() if "rl_return_std" in rows else np.nan))
+        out = pd.concat([out, rl], ignore_index=True)
     return out
 
 

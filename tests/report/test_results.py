@@ -234,3 +234,22 @@ def test_result_folders_with_a_gzipped_log_read_like_run_folders(runset, tmp_pat
     cols = ["t", "stage", "return_mean", "stage2_t"]
     pd.testing.assert_frame_equal(a[cols].reset_index(drop=True), b[cols].reset_index(drop=True))
     assert len(build(tmp_path / "results").table) == 1
+
+
+def test_erl_rl_agent_tests_are_their_own_series(tmp_path):
+    # ERL / PDERL record a test of their RL agent beside the champion's (tests.csv columns
+    # rl_return, rl_return_std): a series 'erl/rl' with those numbers, the champion's as 'erl'.
+    d = tmp_path / "erl-s0"
+    d.mkdir()
+    (d / "config.yaml").write_text(yaml.safe_dump({"env": "Pendulum-v1", "algo": "erl", "seed": 0,
+                                                   "total_steps": 3000}))
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time,rl_return,rl_return_std\n"
+                                 "1000,1,0,-1200.0,5.0,1.0,-1300.0,6.0\n"
+                                 "2000,1,1,-900.0,4.0,2.0,-700.0,3.0\n"
+                                 "3000,1,1,-800.0,2.0,3.0,,\n")
+    df = results.load_run(d)
+    champ, rl = df[df["variant"] == "erl"], df[df["variant"] == "erl/rl"]
+    assert champ["return_mean"].tolist() == [-1200.0, -900.0, -800.0]
+    assert rl["t"].tolist() == [1000, 2000] and rl["return_mean"].tolist() == [-1300.0, -700.0]
+    assert rl["return_std"].tolist() == [6.0, 3.0] and set(rl["algorithm"]) == {"erl"}
+    assert results.load_run(d).equals(df)
