@@ -741,6 +741,8 @@ class TD3Learner:
         out = [*self._src, *self._tgt, self._acc]
         for kern in (self._critic_adam, self._actor_adam):
             out += [*kern.m, *kern.v, *kern.steps]
+        for shadows, _ in self._shadows.values():  # bf16: the refreshes inside the step write these
+            out += shadows
         return out
 
     def _graph_body(self, st: _Static, dq: torch.Tensor, actor_step: bool) -> None:

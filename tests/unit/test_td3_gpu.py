@@ -277,3 +277,20 @@ def test_gpu_check_runs_without_cuda_with_torch_and_numpy_only():
 
     # float32, and bf16 only on a CPU with AMX (refused, so not timed, elsewhere)
     assert len(rows) == (2 if cpu_bf16_units()[0] else 1) and all(line.count(" ms") == 2 for line in rows), out
+
+
+def test_fake_graphed_bf16_capture_restores_the_shadows_and_equals_eager(fake_graphs, monkeypatch):
+    # bf16: the step's refreshes write the bfloat16 shadows, so the warm-up before a capture
+    # changes them too; capturing must put them back, and the graphed bf16 path must give
+    # the eager bf16 results.
+    monkeypatch.setenv("TERL_BF16_ANY_CPU", "1")
+    lrn = fake_graphs(replace(CFG, cuda_graphs=True, precision="bf16"), 0, SMALL)
+    lrn.updates(make_batch(SMALL, 0, k=3))
+    lrn._graphs.clear()
+    shadows = [t.clone() for dst, _ in lrn._shadows.values() for t in dst]
+    n = SMALL.batch
+    for actor_step in (False, True):
+        lrn._capture(lrn._static[n], lrn._dq[n], actor_step)
+    assert all(torch.equal(t, b) for t, b in zip((t for dst, _ in lrn._shadows.values() for t in dst), shadows))
+    s = check_graphs_match_eager(replace(TD3Config(), precision="bf16"), seed=3, make=fake_graphs)
+    assert s["max_rel"] < 1e-5
