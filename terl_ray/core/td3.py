@@ -122,6 +122,14 @@ def cpu_bf16_units() -> tuple[bool, str]:
         except (OSError, StopIteration):
             flags = {}
     amx = bool(flags.get("amx_bf16")) and bool(flags.get("amx_tile"))
+    if amx and os.path.exists("/proc/cpuinfo"):
+        # Linux lists AMX only where the kernel enables its tile state; without that the
+        # CPU has the units but no process can use them.
+        try:
+            kernel = open("/proc/cpuinfo").read()
+            amx = "amx_bf16" in kernel and "amx_tile" in kernel
+        except OSError:
+            pass
     name = str(flags.get("cpu_name", "this CPU"))
     have = [f for f in ("amx_bf16", "avx512_bf16", "avx512_f", "avx512f", "avx2") if flags.get(f)]
     return amx, f"{name} ({', '.join(have) or 'no AVX flags read'})"

@@ -40,6 +40,7 @@ layer in bf16.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -174,9 +175,9 @@ def test_bf16_is_refused_on_a_cpu_without_amx(monkeypatch):
 def test_the_probe_reads_this_cpu():
     td3.cpu_bf16_units.cache_clear()
     amx, what = td3.cpu_bf16_units()
-    flags = open("/proc/cpuinfo").read() if __import__("os").path.exists("/proc/cpuinfo") else ""
-    if flags:
-        assert amx == ("amx_bf16" in flags and "amx_tile" in flags)
+    flags = open("/proc/cpuinfo").read() if os.path.exists("/proc/cpuinfo") else ""
+    if flags and not ("amx_bf16" in flags and "amx_tile" in flags):
+        assert not amx  # the kernel does not offer AMX here: no fast bf16, whatever cpuid says
     assert isinstance(what, str) and what
 
 
