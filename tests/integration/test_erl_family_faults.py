@@ -51,7 +51,10 @@ def test_member_killed_mid_generation_is_restored(ray_session, tmp_path, algo):
     ckpt_t = [e for e in events if e["kind"] == "checkpoint"][-1]["t"]
 
     def die_in_rollout(ind):
-        ind.rollout = lambda *a, **k: os._exit(1)  # mid-generation: the batch is in flight
+        # Ray dispatches a remote call to the class's method, so the rollout itself cannot be
+        # swapped; the buffer write it makes after playing its episodes (an instance lookup)
+        # can: the process dies mid-generation, its episodes played but not yet stored.
+        ind._store = lambda *a, **k: os._exit(1)
 
     def arm(actor):
         ray.get(actor.pop.actors[1].__ray_call__.remote(die_in_rollout))
