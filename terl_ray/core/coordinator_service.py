@@ -104,7 +104,8 @@ class CoordinatorService:
         infos = self.pop.gather([self.pop.submit(i, "info") for i in range(self.pop.n)])
         # In one process there is no Ray share to measure, and one process holds it all.
         return {"active_s": round(self.coord.timing["active_s"], 3), "stage2_threads": getattr(self.coord, "b_threads", None),
-                "precision": precisions_of(infos), "peak_rss_mib": {"process": peak_rss_mib()}, "individuals": infos,
+                "precision": precisions_of(infos),
+                "individual_precision": [i.get("precision", "float32") for i in infos], "peak_rss_mib": {"process": peak_rss_mib()}, "individuals": infos,
                 "restores": 0}
 
     def close_log(self) -> None:

@@ -388,7 +388,7 @@ class CoordinatorActor(CoordinatorService):
                "individuals": [i["peak_rss_mib"] for i in infos]}
         return perf_breakdown(self.coord.timing, infos) | {
             "stage2_threads": getattr(self.coord, "b_threads", None), "precision": precisions_of(infos),
-            "peak_rss_mib": rss,
+            "individual_precision": [i.get("precision", "float32") for i in infos], "peak_rss_mib": rss,
             "individuals": infos, "restores": self.pop.num_restores}
 
     def individual_pids(self) -> list[int]:

@@ -79,7 +79,7 @@ def test_cli_end_to_end(ray_session, tmp_path, tiny_cfg):
     # 3 individuals each holding min(1, 2 CPUs / 3) on the one node -> round(2.0) = 2.
     assert perf["stage2_threads"] == round(3 * min(1.0, 2 / 3)) == 2
     # The precision each learner resolved (the default float32 here), per individual and for the run.
-    assert perf["precision"] == "float32" and [i["precision"] for i in perf["individuals"]] == ["float32"] * 3
+    assert perf["precision"] == "float32" and perf["individual_precision"] == ["float32"] * 3
     rss = perf["peak_rss_mib"]
     assert set(rss) == {"driver", "coordinator", "buffer", "individuals"} and len(rss["individuals"]) == 3
     # Every process imported numpy at least (> 20 MiB) and none came near this machine's memory.
