@@ -162,6 +162,7 @@ def drill(method: str, kills: int, seed: int, root: Path, timeout: float) -> boo
     print(f"{method}: {kills} kills at steps {points.tolist()} (+ delays, s {np.round(delays, 2).tolist()}), "
           f"seed {seed}", flush=True)
     redone_total = 0
+    n_resumes = n_fresh = 0
     finished_early = False
     for k in range(kills + 1):
         if k == 0:
@@ -174,12 +175,14 @@ def drill(method: str, kills: int, seed: int, root: Path, timeout: float) -> boo
                 ckpt = choose(run).ckpt
             except CheckpointError:  # killed before its first checkpoint: nothing to resume
                 redone_total += last_t
+                n_fresh += 1
                 print(head + f"no checkpoint yet: a fresh run, {last_t} steps redone", flush=True)
                 shutil.rmtree(run)
                 args = ["--config", str(cfg_path), "--out", str(run)]
             else:
                 redone = last_t - step_of(ckpt)
                 redone_total += redone
+                n_resumes += 1
                 print(head + f"resume from {ckpt.name}: {redone} steps redone", flush=True)
                 args = ["--resume", str(run)]
         if finished_early:
@@ -215,10 +218,9 @@ def drill(method: str, kills: int, seed: int, root: Path, timeout: float) -> boo
         _replay(events, cfg)
     except Exception as exc:  # noqa: BLE001 - report any checker failure
         problems.append(f"the checker refused the log: {str(exc).splitlines()[0][:200]}")
-    n_resumed = sum(e["kind"] == "resumed" for e in events)
     wall = time.perf_counter() - t0
     verdict = "PASS" if not problems else "FAIL: " + "; ".join(problems)
-    print(f"{method}: {verdict} ({n_resumed} resumes, {redone_total} steps redone in all over a "
+    print(f"{method}: {verdict} ({n_resumes} resumes and {n_fresh} fresh starts, {redone_total} steps redone in all over a "
           f"{cfg.total_steps}-step run, {wall:.0f} s)", flush=True)
     return not problems
 
