@@ -41,7 +41,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m terl_ray.run",
-        description="Run TERL (Two-stage Evolutionary RL) as a Ray population service.",
+        description="Run TERL (Two-stage Evolutionary RL) or one of the methods it is compared with (td3, erl, cemrl, pderl, erl-re2, RLlib ppo / sac) under one protocol, on Ray or in-process.",
     )
     p.add_argument("--env", help="gymnasium id with a Box action space (quick preset: Pendulum-v1)")
     p.add_argument("--algo", choices=["terl", "td3", "erl", "cemrl", "pderl", "erl-re2"],

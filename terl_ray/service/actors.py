@@ -1,9 +1,11 @@
-"""The Ray edge: the buffer actor, individual actors, the coordinator actor, restarts.
+"""Ray actors of a run: the individual actors, the coordinator actor, and their restarts.
 
-Everything that imports Ray lives here (and in ``run.py`` / ``tune.py``). The algorithm
-is the core's: :class:`RayPopulation` implements the coordinator's ``Population``
-interface on actor handles, so the same :class:`~terl_ray.core.coordinator.Coordinator` runs
-in-process or distributed.
+The Ray edge is ``terl_ray/service/`` (this module, ``buffer_actor.py`` for the shared
+replay buffer, ``tune.py`` / ``trials.py`` / ``experiment.py`` for Tune) plus the RLlib
+driver (``baselines/rllib.py``) and the CLI's ``ray.init``. The algorithms are the core's:
+:class:`RayPopulation` implements the ``Population`` interface on actor handles, so the
+same TERL :class:`~terl_ray.core.coordinator.Coordinator` and the same generation loop of
+the population methods run in-process (``LocalPopulation``) or distributed.
 
 Remote calls are coarse: one per evaluation (the episode is pushed to the buffer in one
 call), one or two per training block (batches for up to ``td3.sample_chunk`` updates in
