@@ -19,7 +19,7 @@ report folder gets:
                                with a ± sample std band, one colour per algorithm
     fig4_exploration_stage.png Figure 4: TERL's best individual during the exploration stage
                                (one line per seed) against TD3 over as many steps
-    fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only
+    fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only (and own-best)
     table_ablation.md/.csv     the final returns of the Figure 5 variants
     diagnostics.csv            TERL/TD3 runs' event logs in numbers: stage switch, PSO, copies
                                into b, changes of b, updates (analysis.diagnostics)
@@ -60,7 +60,7 @@ from terl_ray.analysis.diagnostics import COLUMNS as DIAG_COLUMNS
 from terl_ray.analysis.diagnostics import diagnostics_table
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
+from terl_ray.analysis.results import ABLATIONS, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -106,17 +106,19 @@ _COLOURS = {
     "sac": "tab:purple",
     "exploration-only": "tab:orange",
     "exploitation-only": "tab:cyan",
+    "own-best": "tab:olive",
     "erl": "sienna",
     "pderl": "darkgoldenrod",
     "erl-re2": "darkslategrey",
     "cemrl": "darkviolet",
 }
-_SPARE = ["tab:brown", "tab:pink", "tab:olive", "tab:gray", "gold", "navy", "teal", "maroon"]
+_SPARE = ["tab:brown", "tab:pink", "tab:gray", "gold", "navy", "teal", "maroon"]
 
 #: Display names.
 _LABELS = {"terl": "TERL", "td3": "TD3", "ppo": "PPO", "sac": "SAC", "erl": "ERL (TD3)", "cemrl": "CEM-RL",
            "pderl": "PDERL (TD3)", "erl-re2": "ERL-Re2 (champion)",
-           "exploration-only": "exploration only", "exploitation-only": "exploitation only"}
+           "exploration-only": "exploration only", "exploitation-only": "exploitation only",
+           "own-best": "TERL (copy rule own_best)"}
 
 #: Display names of an algorithm's second series (variant '<algorithm>/<actor>').
 _ACTOR_LABELS = {"rl": "RL agent", "best-of-two": "better of two, biased up", "champion": "champion",
@@ -1054,12 +1056,12 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
                                  "`--ratio 0.0` (exploitation only) beside the default-ratio TERL runs")
     else:
         fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], terl_variants,
-                                          "Ablation: TERL vs its single-stage variants (mean ± sample std over seeds)")
+                                          "Ablation: TERL vs its single-stage variants and copy rules (mean ± sample std over seeds)")
         notes["fig5"] += n5
         for env in env_order(df["env"]):
             have = set(df[df["env"] == env]["variant"])
             if env in abl_envs:
-                for v in ("terl",) + ABLATIONS:
+                for v in ("terl",) + STAGE_ABLATIONS:
                     if v not in have:
                         notes["fig5"].append(f"{env}: no {label(v)} runs")
             elif have & set(ABLATIONS):

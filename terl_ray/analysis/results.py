@@ -59,7 +59,10 @@ RUN_COLUMNS = ["run_dir", "algorithm", "variant", "env", "seed", "pop_size", "ra
                "total_steps", "stage2_t", "num_tests", "last_t", "complete"]
 
 #: The two ablation variants of the paper's Figure 5.
-ABLATIONS = ("exploration-only", "exploitation-only")
+STAGE_ABLATIONS = ("exploration-only", "exploitation-only")
+#: Every ablation variant: the paper's two, and TERL with the copy rule ``own_best``
+#: (docs/ablations.md). Figure 5 and its table show them beside TERL; Table 2 does not.
+ABLATIONS = STAGE_ABLATIONS + ("own-best",)
 
 
 class NoRunsError(ValueError):
@@ -374,6 +377,7 @@ def to_parquet(df: pd.DataFrame, path: str | Path) -> Path:
 
 __all__ = [
     "ABLATIONS",
+    "STAGE_ABLATIONS",
     "COLUMNS",
     "DEFAULT_RATIO",
     "NoRunsError",

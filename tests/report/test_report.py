@@ -309,3 +309,33 @@ def test_within_an_arm_the_end_note_only_when_materially_apart(tmp_path, s1_end,
     report.make_report([root], tmp_path / "out")
     md = (tmp_path / "out" / "report.md").read_text()
     assert ("end at different steps" in md) is noted
+
+
+def test_own_best_runs_join_figure5_and_its_table_not_table2(tmp_path):
+    """TERL with terl.copy_rule own_best is an ablation: beside TERL and the single-stage
+    variants in Figure 5's table, never a row of Table 2; its absence is not a note."""
+    import yaml
+
+    def run(name, seed, terl, shift):
+        d = tmp_path / "runs" / f"{name}-s{seed}"
+        d.mkdir(parents=True)
+        (d / "config.yaml").write_text(yaml.safe_dump({"env": "Pendulum-v1", "algo": "terl", "seed": seed,
+                                                       "total_steps": 20_000, "terl": terl}))
+        rows = "".join(f"{t},1,0,{-1000.0 + t / 100 + shift + seed},1.0,{t / 100}\n" for t in (5_000, 10_000, 20_000))
+        (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n" + rows)
+
+    for seed in (0, 1):
+        run("terl", seed, {}, 0.0)
+        run("own", seed, {"copy_rule": "own_best"}, -50.0)
+        run("explore", seed, {"ratio": 1.0}, -100.0)
+    out = tmp_path / "rep"
+    written = report.make_report([tmp_path / "runs"], out, reps=200)
+    abl = pd.read_csv(out / "table_ablation.csv")
+    assert set(abl["variant"]) == {"terl", "own-best", "exploration-only"}
+    row = abl.set_index("variant").loc["own-best"]
+    # final returns -1000 + 200 - 50 + seed for seeds 0 and 1: mean -849.5, sample std sqrt(0.5)
+    assert (row["mean"], row["std"], row["n_runs"]) == (pytest.approx(-849.5), pytest.approx(0.5 ** 0.5), 2)
+    assert set(pd.read_csv(out / "table2.csv")["variant"]) == {"terl"}
+    assert "fig5" in written
+    md = (out / "report.md").read_text()
+    assert "no exploitation only runs" in md and "no TERL (copy rule own_best) runs" not in md
