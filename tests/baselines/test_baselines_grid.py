@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from pathlib import Path
 
 from terl_ray.service.experiment import load_experiment
@@ -28,6 +30,7 @@ def test_baseline_grids_hold_every_algo_env_seed():
         assert all(c.total_steps <= 5000 for c in smoke.trials)
 
 
+@pytest.mark.slow
 def test_one_grid_runs_td3_ppo_and_sac(ray_session, tmp_path):
     from terl_ray.core.outputs import metrics_of_test as _metrics
     from terl_ray.service.tune import prepare, run_experiment

@@ -108,6 +108,7 @@ def test_rllib_bundles_count_env_runners_and_learners():
 # ----------------------------------------------------------------- runs
 
 
+@pytest.mark.slow
 def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     from terl_ray.baselines.rllib import RLlibRun, list_checkpoints, run_rllib
     from terl_ray.core.envs import env_rng_state, set_env_rng_state
@@ -156,6 +157,7 @@ def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     assert summary["rllib"]["training"]["train_batch_size_per_learner"] == 250
 
 
+@pytest.mark.slow
 def test_sac_runs_and_resumes_with_its_replay_buffer(ray_session, tmp_path):
     from terl_ray.baselines.rllib import RLlibRun, list_checkpoints, run_rllib
 
@@ -189,6 +191,7 @@ def test_sac_runs_and_resumes_with_its_replay_buffer(ray_session, tmp_path):
     assert all(e["due_t"] == [e["t"]] for e in tests)
 
 
+@pytest.mark.slow
 def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path, monkeypatch):
     """The trial function under a stand-in Tune session: it crashes after its first
     checkpoint, then a restarted trial continues from that checkpoint."""

@@ -57,6 +57,7 @@ def leftover_processes(marker: str) -> list[str]:
 # --------------------------------------------------------------------------- 1. ray job submit
 
 
+@pytest.mark.slow
 def test_job_submit_to_a_real_head(tmp_path):
     """`ray job submit --working-dir <repo> -- python -m terl_ray.run --out <abs>` on a head
     started with `ray start --head`: the job succeeds and leaves a complete run folder."""
@@ -101,6 +102,7 @@ def test_job_submit_to_a_real_head(tmp_path):
 # --------------------------------------------------------------------------- 2. lost nodes
 
 
+@pytest.mark.slow
 def test_lost_worker_nodes_are_survived(tmp_path):
     """Head + 2 workers (1 CPU each), n = 2. After a checkpoint the worker under an
     individual is killed mid-iteration (a free node has room for the replacement), after

@@ -109,6 +109,7 @@ def test_play_replays_the_last_test(local_run, capsys):
     assert printed[earlier:] == [f"{r:.2f}" for r in tests[-1]["returns"]]
 
 
+@pytest.mark.slow
 def test_play_writes_a_video_of_pendulum(local_run, tmp_path, monkeypatch, capsys):
     pytest.importorskip("pygame", reason="Pendulum renders with pygame")
     from terl_ray.play import main
@@ -186,6 +187,7 @@ def test_import_is_cheap():
     assert r.stdout.strip() == "[]", r.stderr
 
 
+@pytest.mark.slow
 def test_train_td3_from_a_config_quietly(tmp_path, capsys):
     cfg = {**TINY, "algo": "td3", "total_steps": 800}  # config= in the YAML layout
     result = terl_ray.train(config=cfg, out=str(tmp_path / "td3"), local=True, verbose=False,

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 
 import pytest
+
+from tests.tiers import one_fast
 import yaml
 
 from terl_ray.core.config import cemrl_settings, erl_re2_settings, erl_settings, pderl_settings, run_config, to_dict
@@ -57,7 +59,7 @@ def replay(events, cfg, complete=True):
                            cfg.terl.test_every, s["n_episodes"], complete=complete)
 
 
-@pytest.mark.parametrize("algo", ["erl", "cemrl", "pderl", "erl-re2"])
+@pytest.mark.parametrize("algo", one_fast(["erl", "cemrl", "pderl", "erl-re2"], "erl-re2"))
 def test_cli_end_to_end(ray_session, tmp_path, algo):
     from terl_ray.run import main
 
@@ -81,7 +83,7 @@ def test_cli_end_to_end(ray_session, tmp_path, algo):
     assert len(s["perf"]["peak_rss_mib"]["individuals"]) == (4 if algo == "cemrl" else 5)
 
 
-@pytest.mark.parametrize("algo", ["erl", "cemrl", "pderl", "erl-re2"])
+@pytest.mark.parametrize("algo", one_fast(["erl", "cemrl", "pderl", "erl-re2"], "cemrl"))
 def test_stop_and_resume(ray_session, tmp_path, algo):
     from terl_ray.run import Prepared, execute
 
@@ -100,6 +102,7 @@ def test_stop_and_resume(ray_session, tmp_path, algo):
     assert gens == list(range(len(gens)))  # nothing redone, nothing lost
 
 
+@pytest.mark.slow
 def test_tune_grid_runs_the_four_methods(ray_session, tmp_path):
     from terl_ray.service.tune import prepare, run_experiment
 

@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from tests.tiers import one_fast
 import yaml
 
 from terl_ray.core.config import run_config, to_dict
@@ -32,7 +34,7 @@ def _algo_events(events):
             if e["kind"] not in ("checkpoint", "resumed", "restore")]
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", one_fast(ALGOS, "erl"))
 def test_member_killed_mid_generation_is_restored(ray_session, tmp_path, algo):
     """Individual 1 (a member in every method) dies inside its next rollout, after the
     first checkpoint: it is restored from that checkpoint, the rollout is launched again,
@@ -98,7 +100,7 @@ execute(prep, progress=False, local=True, quiet=True, coordinator_sinks=[KillAft
 """
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", one_fast(ALGOS, "pderl"))
 def test_sigkill_of_the_driver_then_resume_equals_a_straight_run(tmp_path, algo):
     """SIGKILL of an in-process run in the middle of an iteration (at the record of the
     first generation after the first checkpoint, before its test and any checkpoint):

@@ -4,6 +4,8 @@ handling it checks."""
 
 from __future__ import annotations
 
+import pytest
+
 import math
 import os
 
@@ -74,6 +76,7 @@ def test_lost_buffer_actor_stops_instead_of_retrying_forever(ray_session, tmp_pa
     ray.get(coord.shutdown.remote())
 
 
+@pytest.mark.slow
 def test_slot_lost_after_its_episode_reached_the_buffer_adds_it_once(ray_session, tmp_path, tiny_cfg):
     """Individual 1's process dies inside run_slot, after its episode went to the buffer
     and before the slot returned: the retried slot must not add a second episode."""
@@ -110,6 +113,7 @@ def test_slot_lost_after_its_episode_reached_the_buffer_adds_it_once(ray_session
     ray.get(coord.shutdown.remote())
 
 
+@pytest.mark.slow
 def test_restored_individual_has_its_checkpoint_weights_and_the_controller_keeps_b(ray_session, tmp_path,
                                                                                       tiny_cfg):
     """What a restore means (README, Fault tolerance): the individual's weights are exactly

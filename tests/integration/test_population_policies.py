@@ -14,6 +14,8 @@ import signal
 import numpy as np
 import pytest
 
+from tests.tiers import one_fast
+
 import terl_ray
 from terl_ray.core.outputs import read_events
 
@@ -35,7 +37,7 @@ STEPS = {"erl": 3000, "cemrl": 3000, "pderl": 3000, "erl-re2": 1800}
 DEPLOYED = {"erl": {"champion"}, "cemrl": {"mu"}, "pderl": {"champion"}, "erl-re2": {"champion", "rl"}}
 
 
-@pytest.fixture(scope="module", params=ALGOS)
+@pytest.fixture(scope="module", params=one_fast(ALGOS, "cemrl"))
 def run(request, tmp_path_factory):
     algo = request.param
     out = tmp_path_factory.mktemp(algo.replace("-", "_")) / "run"

@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from tests.tiers import one_fast
 import yaml
 
 from terl_ray.core.config import to_dict
@@ -145,6 +147,7 @@ def test_killed_individual_is_restored(ray_session, tmp_path, tiny_cfg):
     ray.get(coord.shutdown.remote())
 
 
+@pytest.mark.slow
 def test_restored_b_keeps_its_stage2_threads(ray_session, tmp_path, tiny_cfg):
     """b's process is killed in stage 2: its replacement trains with the population's CPUs
     again, while the others keep td3.torch_threads."""
@@ -180,6 +183,7 @@ def test_restored_b_keeps_its_stage2_threads(ray_session, tmp_path, tiny_cfg):
     ray.get(coord.shutdown.remote())
 
 
+@pytest.mark.slow
 def test_resume_continues_a_stopped_run(ray_session, tmp_path, tiny_cfg):
     from terl_ray.run import execute, prepare
 
@@ -255,6 +259,7 @@ def test_existing_out_is_never_overwritten(tmp_path):
     assert (out / "events.jsonl").read_text() == '{"kind": "x"}\n'
 
 
+@pytest.mark.slow
 def test_buffer_actor_process_stays_lean(ray_session):
     """The buffer actor's module imports no torch or gymnasium: its process holds the
     buffer, not a deep-learning stack."""
@@ -297,7 +302,7 @@ def _resume_and_compare(out, cfg, tmp_path):
     return events
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("signum", one_fast([signal.SIGTERM, signal.SIGINT], signal.SIGINT))
 def test_signal_in_the_middle_of_an_iteration_loses_no_event(ray_session, tmp_path, tiny_cfg, signum):
     """The driver gets SIGTERM (ray job stop) / SIGINT (Ctrl-C) while the coordinator is in
     the middle of an iteration: the iteration finishes, the checkpoint after it counts only
@@ -330,7 +335,7 @@ execute(prep, progress=False,
 """
 
 
-@pytest.mark.parametrize("kind,nth", [("evaluation", 9), ("checkpoint", 2)])
+@pytest.mark.parametrize("kind,nth", one_fast([("evaluation", 9), ("checkpoint", 2)], ("checkpoint", 2)))
 def test_sigkill_of_the_driver_loses_no_event(ray_session, tmp_path, tiny_cfg, kind, nth):
     """SIGKILL of the driver in the middle of an iteration (evaluation 9, after the
     checkpoint at t = 1,200), or at the very moment the second checkpoint is being written: --resume continues from the last complete checkpoint with

@@ -92,6 +92,7 @@ def test_smoke_grid_runs_and_reports(ray_session, tmp_path):
     assert staging() - before == set()
 
 
+@pytest.mark.slow
 def test_interrupted_grid_resumes_without_starting_over(tmp_path):
     cfg = ROOT / "tune_configs" / "smoke.yaml"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -131,6 +132,7 @@ def test_interrupted_grid_resumes_without_starting_over(tmp_path):
         assert [e["t"] for e in events if e["kind"] == "iteration"][0] == 0
 
 
+@pytest.mark.slow
 def test_variants_grid_runs_exports_and_replays(ray_session, tmp_path):
     """A tiny grid with variants (exploitation only, own_best) through Tune, then
     --export: the study layout, and each exported log replays under its own config."""

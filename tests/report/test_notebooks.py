@@ -27,6 +27,7 @@ def outputs(nb) -> list[dict]:
     return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
 
 
+@pytest.mark.slow
 def test_analysis_notebook(runset, monkeypatch):
     nb, secs = execute("analysis.ipynb", {"TERL_RESULTS": str(runset.root)}, monkeypatch)
     outs = outputs(nb)
@@ -40,6 +41,7 @@ def test_analysis_notebook(runset, monkeypatch):
     print(f"analysis.ipynb ran in {secs:.1f} s")  # a figure, not a bound: timed asserts fail on busy machines
 
 
+@pytest.mark.slow
 def test_first_run_notebook(monkeypatch, tmp_path):
     run_dir = tmp_path / "first"
     nb, secs = execute("first_run.ipynb", {"TERL_FIRST_RUN_DIR": str(run_dir)}, monkeypatch)
