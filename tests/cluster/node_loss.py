@@ -1,8 +1,13 @@
-"""Lose worker nodes under a running TERL population on a local multi-node Ray cluster.
+"""Lose worker nodes under a running population on a local multi-node Ray cluster.
 
 Run as a script (its own process: it starts and connects to its own cluster)::
 
     python tests/cluster/node_loss.py --out /tmp/terl-node-loss [--default-health-check]
+    python tests/cluster/node_loss.py --out /tmp/erl-node-loss --algo erl   # erl, cemrl, pderl, erl-re2
+
+For a generation method (``--algo``) the population is the method's (:data:`GEN_CFG`: 2 or 3
+members, plus the RL agent where the method has one) on the same three 1-CPU nodes, the
+losses hit the generation in flight, and the log must replay with the method's checker.
 
 A head and two workers (``ray.cluster_utils.Cluster``, 1 CPU each) run a population of 2
 (1 CPU each: the auto share, cluster CPUs / n capped at 1), so the individuals must sit on
@@ -57,9 +62,26 @@ CFG = {
 }
 
 
+#: The generation methods' runs: tiny populations, a checkpoint every generation or two.
+GEN_CFG = {
+    "env": "Pendulum-v1", "total_steps": 4000, "seed": 5, "checkpoint_every": 800,
+    # Three individuals (two members and the RL agent; CEM-RL: three members) on three
+    # 1-CPU nodes, the auto share (1 CPU each): no node is free, so every replacement
+    # shares a surviving node's core (an explicit share would wait for room instead).
+    "td3": {"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32, "buffer_capacity": 100_000},
+    "terl": {"test_every": 800, "test_episodes": 2},
+    "erl": {"pop_size": 2, "synch_period": 2},
+    "cemrl": {"pop_size": 3},
+    "pderl": {"pop_size": 2, "synch_period": 2, "genetic_memory": 600, "distil_epochs": 2},
+    "erl_re2": {"pop_size": 2, "encoder_sizes": [32, 24], "critic_sizes": [32, 32], "pevfa_sizes": [32, 32], "pr": 8,
+                "batch_size": 32, "train_min_buffer": 500, "time_steps": 50, "synch_period": 2},
+}
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--out", required=True, help="run folder (created)")
+    p.add_argument("--algo", default="terl", choices=["terl", "erl", "cemrl", "pderl", "erl-re2"])
     p.add_argument("--default-health-check", action="store_true",
                    help="keep Ray's default node health checks (slower detection)")
     p.add_argument("--delay", type=float, default=0.05,
@@ -78,7 +100,7 @@ def main() -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = run_config(CFG)
+    cfg = run_config(CFG) if args.algo == "terl" else run_config({**GEN_CFG, "algo": args.algo})
     temp_dir = tempfile.mkdtemp(prefix="terl_nl_", dir="/tmp")
     system_config = {} if args.default_health_check else FAST_HEALTH_CHECK
     cluster = Cluster(initialize_head=True, enable_token_auth=False, head_node_args={
@@ -156,9 +178,12 @@ def main() -> int:
         redone = sum(r.get("retried_steps", 0) for r in restores)
         # Updates really lost: those the coordinator saw complete on an individual minus
         # those its (restored) actor holds. Calls in flight at the loss come on top.
-        done_by = [sum(e["updates"] for e in events if e["kind"] == "evaluation" and e["trained"] == i)
-                   for i in range(cfg.terl.pop_size)]
-        lost_true = sum(d - info["updates"] for d, info in zip(done_by, infos))
+        if args.algo == "terl":
+            done_by = [sum(e["updates"] for e in events if e["kind"] == "evaluation" and e["trained"] == i)
+                       for i in range(cfg.terl.pop_size)]
+            lost_true = sum(d - info["updates"] for d, info in zip(done_by, infos))
+        else:  # a generation method's log counts no updates per individual
+            done_by, lost_true = None, None
         result.update({
             "restores": [{k: v for k, v in r.items() if k != "wall_time"} for r in restores],
             "losses": losses,
@@ -174,11 +199,16 @@ def main() -> int:
         from tests.unit.replay import check_event_log
 
         try:
-            check_event_log(events, pop_size=cfg.terl.pop_size, total_steps=cfg.total_steps,
-                            ratio=cfg.terl.ratio, learning_starts=cfg.td3.learning_starts,
-                            pso_intervals=(cfg.pso.interval_stage1, cfg.pso.interval_stage2),
-                            test_every=cfg.terl.test_every, exact_training=True,
-                            copy_rule=cfg.terl.copy_rule)
+            if args.algo == "terl":
+                check_event_log(events, pop_size=cfg.terl.pop_size, total_steps=cfg.total_steps,
+                                ratio=cfg.terl.ratio, learning_starts=cfg.td3.learning_starts,
+                                pso_intervals=(cfg.pso.interval_stage1, cfg.pso.interval_stage2),
+                                test_every=cfg.terl.test_every, exact_training=True,
+                                copy_rule=cfg.terl.copy_rule)
+            else:
+                from tests.integration.test_erl_family import replay
+
+                replay(events, cfg)
             result["replay_check"] = "ok"
         except AssertionError as exc:
             result["replay_check"] = f"failed: {exc}"

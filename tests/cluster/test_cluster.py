@@ -298,3 +298,31 @@ def test_kuberay_manifests_are_consistent():
     assert len(exp.trials) == 30
     for group in [spec["headGroupSpec"], *spec["workerGroupSpecs"]]:  # every pod sees --storage
         assert _under(targs.storage, _mounts(group)), group.get("groupName", "head")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["erl", "cemrl", "pderl", "erl-re2"])
+def test_lost_worker_node_under_a_generation_method(tmp_path, algo):
+    """The same 3-node cluster under a population method: a worker hosting members is
+    killed in the generation after the first checkpoint (and, where one is left hosting a
+    member, the other after the next). The run finishes at its budget, every lost member
+    is restored from the last checkpoint on a surviving node, and the log replays with
+    the method's checker (nothing counted twice, no generation lost)."""
+    r, _ = run_script("node_loss.py", "--out", str(tmp_path / "run"), "--algo", algo, timeout=600)
+    print(json.dumps(r, indent=1))
+    from tests.cluster.node_loss import GEN_CFG
+
+    losses, restores = r["losses"], r["restores"]
+    assert 1 <= len(losses) <= 2, f"{len(losses)} node losses recorded, expected 1 or 2"
+    assert len(restores) == sum(len(x["individuals"]) for x in losses), \
+        f"{len(restores)} restore events for {sum(len(x['individuals']) for x in losses)} lost individuals"
+    for k, loss in enumerate(losses):
+        assert loss["individuals"] and sorted(loss["restored"]) == sorted(loss["individuals"]), \
+            f"loss {k}: individuals {loss['individuals']} lost, {loss['restored']} restored"
+        assert loss["node"] not in loss["nodes_after"], \
+            f"loss {k}: a replacement runs on the removed node {loss['node']} ({loss['nodes_after']})"
+        print(f"loss {k}: the generation finished {loss['iteration_done_s_after_removal']:.1f} s after the node's removal")
+    for rec in restores:
+        assert rec["reason"] and rec["retried_call"], f"restore record without reason or call: {rec}"
+    assert r["replay_check"] == "ok", f"the event log does not replay: {r['replay_check']}"
+    assert r["final_t"] >= GEN_CFG["total_steps"], f"the run ended at t={r['final_t']}"
