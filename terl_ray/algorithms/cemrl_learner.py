@@ -37,7 +37,7 @@ from typing import Callable, Iterable
 import numpy as np
 import torch
 
-from terl_ray.core.td3 import TD3Learner, _actor_grads, _adam, _critic_grads, _target
+from terl_ray.core.td3 import TD3Learner, actor_grads, make_adam, critic_grads, td3_target
 
 
 def critic_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) -> int:
@@ -60,9 +60,9 @@ def critic_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]])
             next_obs_all = learner._lo(tb["next_obs"])
             for xj, rew, ndj, next_obs in zip(x.unbind(0), tb["rew"].unbind(0), nd.unbind(0), next_obs_all.unbind(0)):
                 eps = torch.randn((n, learner.act_dim), generator=learner.gen, device=learner.device)
-                y = _target(learner._a, learner._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
+                y = td3_target(learner._a, learner._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
                             learner._scale, learner._bias, learner._low, learner._high)
-                grads, _ = _critic_grads(learner._c, learner._c_wt, xj, y)
+                grads, _ = critic_grads(learner._c, learner._c_wt, xj, y)
                 learner._critic_adam.step(learner._f32(grads))
                 torch._foreach_lerp_(tgt, src, cfg.tau)
                 learner._refresh("critic", "targets")
@@ -80,7 +80,7 @@ def actor_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) 
             n = obs_all.shape[1]
             dq = torch.full((n, 1), -1.0 / n, device=learner.device)
             for obs in obs_all.unbind(0):
-                grads, _ = _actor_grads(learner._a, learner._a_w, learner._q1, learner._q1_wt, learner._q1_wa_t, obs,
+                grads, _ = actor_grads(learner._a, learner._a_w, learner._q1, learner._q1_wt, learner._q1_wa_t, obs,
                                         dq, learner._scale, learner._bias)
                 learner._actor_adam.step(learner._f32(grads))
                 learner._refresh("actor")
@@ -97,7 +97,7 @@ def train_members(learner: TD3Learner, sample: Callable[[int], Iterable[dict[str
     out, updates = [], 0
     for x in members:
         learner.set_actor_flat(x)
-        learner.actor_opt = _adam(learner.actor.parameters(), learner.cfg.actor_lr, learner.device)  # fresh Adam
+        learner.actor_opt = make_adam(learner.actor.parameters(), learner.cfg.actor_lr, learner.device)  # fresh Adam
         learner._bind()
         updates += critic_updates(learner, sample(int(critic_steps)))
         updates += actor_updates(learner, sample(int(actor_steps)))

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from terl_ray.core.td3 import TD3Learner, _adam, _clone, _critic_grads, _q_head
+from terl_ray.core.td3 import TD3Learner, make_adam, clone_module, critic_grads, q_head
 
 #: The authors' hidden widths (ERL: l1 = l2 = 128; PDERL: ls = 128).
 AUTHORS_HIDDEN = (128, 128)
@@ -132,8 +132,8 @@ class AuthorsActorLearner(TD3Learner):
             torch.manual_seed(int(seed) + 1)
             self.actor = AuthorsActor(obs_dim, act_dim, (high - low) / 2.0, (high + low) / 2.0, hidden)
         self.actor.to(self.device)
-        self.actor_target = _clone(self.actor)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr, self.device, False)
+        self.actor_target = clone_module(self.actor)
+        self.actor_opt = make_adam(self.actor.parameters(), cfg.actor_lr, self.device, False)
         self._bind()
 
     def _step(self, x, obs, rew, nd, next_obs, eps, dq, actor_step: bool):
@@ -147,8 +147,8 @@ class AuthorsActorLearner(TD3Learner):
         h = torch.cat([next_obs, a], dim=1).expand(2, -1, -1)
         for w, b in self._ct[:-1]:
             h = torch.baddbmm(b, h, w).relu_()
-        y = torch.addcmul(rew, nd, _q_head(self._ct[-1][1], h, self._ct[-1][0]).amin(dim=0))
-        grads, sq = _critic_grads(self._c, self._c_wt, x, y)
+        y = torch.addcmul(rew, nd, q_head(self._ct[-1][1], h, self._ct[-1][0]).amin(dim=0))
+        grads, sq = critic_grads(self._c, self._c_wt, x, y)
         self._critic_adam.step(self._f32(grads))
         if not actor_step:
             return sq, None

@@ -55,7 +55,7 @@ bfloat16 from layer to layer; the products accumulate in float32 and round their
 to bfloat16. Float32 are: the master weights, every gradient handed to Adam (the bf16
 weight gradients are cast, the bias gradients are float32 sums), the Adam state, the
 critics' output layer (Q, the TD target, the min over the twins, the TD error and the
-losses: see ``_q_head``), the tanh of the actor's output and the action built from it.
+losses: see ``q_head``), the tanh of the actor's output and the action built from it.
 Acting (batch 1) is float32. ``resolve_precision`` probes the CPU once: bf16 needs AMX
 (``amx_bf16``), without it the products run emulated and slower than float32, so an
 explicit 'bf16' is refused there in one line and ``'auto'`` means float32 there.
@@ -233,7 +233,7 @@ class TwinCritic(nn.Module):
         return h
 
 
-def _adam(params, lr: float, device: torch.device, capturable: bool = False) -> torch.optim.Adam:
+def make_adam(params, lr: float, device: torch.device, capturable: bool = False) -> torch.optim.Adam:
     # capturable=True (CUDA graphs) makes the optimiser's own step() safe to capture too;
     # the fused kernel the learner calls reads the step counts on the device either way.
     try:
@@ -329,7 +329,7 @@ def _actor_forward(layers, obs, keep: bool):
     return h.float().tanh_(), hs
 
 
-def _q_head(b, h, w):
+def q_head(b, h, w):
     """The critics' output layer, Q = h @ W + b (2, B, 1), always in float32: in bf16 the
     hidden activations h are bfloat16, and a bfloat16 Q (8 significant bits: a spacing of
     4 at |Q| = 1000) would drown the TD error in rounding. This layer is a matrix-vector
@@ -350,10 +350,10 @@ def _twin_q(critic, x, keep: bool):
     h = h.float()
     if keep:
         hs[-1] = h
-    return _q_head(critic[-1][1], h, critic[-1][0]), hs
+    return q_head(critic[-1][1], h, critic[-1][0]), hs
 
 
-def _target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip, scale, bias, low, high):
+def td3_target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip, scale, bias, low, high):
     """y = r + gamma (1 - term) min(Q1', Q2')(s', clip(pi'(s') + clip(sigma eps, -c, c) max_a, low, high)).
 
     ``eps`` is N(0, 1) of shape (B, act); ``nd`` = gamma (1 - term); ``next_obs`` in the
@@ -366,7 +366,7 @@ def _target(actor_t, critic_t, next_obs, rew, nd, eps, policy_noise, noise_clip,
     return torch.addcmul(rew, nd, q.amin(dim=0))
 
 
-def _critic_grads(critic, critic_wt, x, y):
+def critic_grads(critic, critic_wt, x, y):
     """Gradients of MSE(Q1, y) + MSE(Q2, y) in the optimiser's order (weights, then
     biases), and the sum of squared TD errors (the loss times the batch size).
 
@@ -395,7 +395,7 @@ def _relu_inplace(g, h):
     return _relu_bw_(g, h, 0.0, grad_input=g)
 
 
-def _actor_grads(actor, actor_w, q1, q1_wt, q1_wa_t, obs, dq, scale, bias):
+def actor_grads(actor, actor_w, q1, q1_wt, q1_wa_t, obs, dq, scale, bias):
     """Gradients of -Q1(s, pi(s)).mean() with respect to the actor only, in the
     optimiser's order (W1, b1, W2, b2, ...), and sum_b Q1 (minus the loss times B).
 
@@ -519,10 +519,10 @@ class TD3Learner:
             self.critic: TwinCritic | None = TwinCritic(obs_dim, act_dim, cfg.hidden_sizes)
         self.actor.to(self.device)
         self.critic.to(self.device)
-        self.actor_target = _clone(self.actor)
-        self.critic_target: TwinCritic | None = _clone(self.critic)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr, self.device, self._use_graphs)
-        self.critic_opt: torch.optim.Adam | None = _adam(self.critic.parameters(), cfg.critic_lr, self.device,
+        self.actor_target = clone_module(self.actor)
+        self.critic_target: TwinCritic | None = clone_module(self.critic)
+        self.actor_opt = make_adam(self.actor.parameters(), cfg.actor_lr, self.device, self._use_graphs)
+        self.critic_opt: torch.optim.Adam | None = make_adam(self.critic.parameters(), cfg.critic_lr, self.device,
                                                          self._use_graphs)
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(int(seed) + 1)
@@ -678,14 +678,14 @@ class TD3Learner:
         sum of squared TD errors and, after an actor step, sum_b Q1 (else None), as device
         tensors."""
         cfg = self.cfg
-        y = _target(self._at, self._ct, next_obs, rew, nd, eps, cfg.policy_noise, cfg.noise_clip,
+        y = td3_target(self._at, self._ct, next_obs, rew, nd, eps, cfg.policy_noise, cfg.noise_clip,
                     self._scale, self._bias, self._low, self._high)
-        grads, sq = _critic_grads(self._c, self._c_wt, x, y)
+        grads, sq = critic_grads(self._c, self._c_wt, x, y)
         self._critic_adam.step(self._f32(grads))
         self._refresh("critic")  # the actor step below reads the critic after this step
         if not actor_step:
             return sq, None
-        grads, qsum = _actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
+        grads, qsum = actor_grads(self._a, self._a_w, self._q1, self._q1_wt, self._q1_wa_t, obs, dq,
                                    self._scale, self._bias)
         self._actor_adam.step(self._f32(grads))
         torch._foreach_lerp_(self._tgt, self._src, cfg.tau)
@@ -872,7 +872,7 @@ class TD3Learner:
         self._bind()  # the optimisers now hold new state tensors (and graphs are recaptured)
 
 
-def _clone(module: nn.Module) -> nn.Module:
+def clone_module(module: nn.Module) -> nn.Module:
     m = copy.deepcopy(module)
     for p in m.parameters():
         p.requires_grad_(False)
