@@ -27,7 +27,7 @@ def one_run(args: tuple[str, str, int, int]) -> tuple[str, int, float, float]:
     import torch
 
     from terl_ray.core.config import run_config
-    from terl_ray.core.coordinator import run_local
+    from terl_ray.loops.coordinator import run_local
 
     torch.set_num_threads(1)
     cfg = run_config({"env": env, "total_steps": steps, "seed": seed, "checkpoint_every": 0,

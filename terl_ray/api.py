@@ -65,7 +65,7 @@ class TrainResult:
 def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | None,
                   fields_given: dict[str, Any]) -> tuple[RunConfig, bool]:
     """The validated config and whether the schedule was chosen (see ``apply_algo``)."""
-    from terl_ray.run import PRESETS
+    from terl_ray.service.driver import PRESETS
 
     given = {k: v for k, v in fields_given.items() if v is not None}
     if config is not None:
@@ -161,7 +161,7 @@ def train(
             --resume RUN_DIR`` continues it.
     """
     from terl_ray.core.envs import check_env
-    from terl_ray.run import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
+    from terl_ray.service.driver import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
 
     cfg, schedule_given = _build_config(config, preset, {
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,

@@ -108,7 +108,7 @@ def _file_digest(path: Path) -> str:
 
 def state_digest(run_dir: Path) -> dict[str, str]:
     """sha256 (20 hex) of each tensor/array file of the last checkpoint, and of policy.pt."""
-    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.checkpoints import list_checkpoints
 
     ckpt = list_checkpoints(run_dir)[-1]
     out = {"checkpoint": ckpt.name}

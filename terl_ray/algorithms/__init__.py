@@ -10,13 +10,13 @@
 - :mod:`.pderl`: :class:`~.pderl.PDERL`, one generation of PDERL (TD3 variant), with its
   gradient-based operators in :mod:`.pderl_operators` (torch; run on the members' workers);
 - :mod:`.erl_re2`: :class:`~.erl_re2.ERLRe2`, one generation of ERL-Re2; its learner
-  (shared encoder, heads, critic, PeVFA) is ``terl_ray.core.erl_re2_learner``.
+  (shared encoder, heads, critic, PeVFA) is ``terl_ray.algorithms.erl_re2_learner``.
 
 A method class decides each generation what is evaluated, who trains and for how long,
 which operator makes which member, and returns the generation's record; the generation
-loop :mod:`terl_ray.core.generations` carries it out through the coordinator's population
+loop :mod:`terl_ray.loops.generations` carries it out through the coordinator's population
 interface (in-process or on Ray), counts steps, tests, checkpoints and logs.
-TERL's controller is driven by its own loop, ``terl_ray.core.coordinator.Coordinator``.
+TERL's controller is driven by its own loop, ``terl_ray.loops.coordinator.Coordinator``.
 """
 
 from __future__ import annotations

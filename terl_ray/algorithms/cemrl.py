@@ -1,6 +1,6 @@
 """CEM-RL (Pourchot & Sigaud, ICLR 2019) with TD3: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.loops.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``es_grad.py`` main loop (``apourchot/CEM-RL``, run with ``--use_td3``), one

@@ -1,6 +1,6 @@
 """ERL (Khadka & Tumer, NeurIPS 2018), TD3 variant: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.loops.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``run_erl.py`` ``Agent.train`` (``ShawK91/Evolutionary-Reinforcement-Learning``

@@ -1,6 +1,6 @@
 """ERL-Re2 (Hao et al., ICLR 2023): what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.loops.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``core/agent.py`` ``Agent.train`` (``yeshenpy/ERL-Re2``, run with ``run.sh``),
@@ -21,7 +21,7 @@ one generation:
    ``init_steps``, then its policy with Gaussian noise ``rl_sigma``;
 4. once it has taken ``init_steps`` steps and the buffer holds ``train_min_buffer`` (5,000)
    transitions, one ``TD3.train`` call of as many updates as the generation took steps
-   (:class:`~terl_ray.core.erl_re2_learner.ERLRe2Learner`), the epoch's heads fixed in it;
+   (:class:`~terl_ray.algorithms.erl_re2_learner.ERLRe2Learner`), the epoch's heads fixed in it;
 5. then, every ``synch_period`` generations (counted from 1), its head replaces the worst
    member of step 1 (the next slot if that is where the best head's copy went).
 

@@ -2,7 +2,7 @@
 
 - :class:`TwoStageController`: Algorithm 1's bookkeeping as a state machine. It decides *who* is
   evaluated, *who* is trained, when the best actor is copied, and when PSO and tests are
-  due. It never touches networks: the coordinator (:mod:`terl_ray.core.coordinator`) asks
+  due. It never touches networks: the coordinator (:mod:`terl_ray.loops.coordinator`) asks
   it and carries the answers out. Every rule is tagged with the line of Algorithm 1 or the
   rule of ``TERL-SPEC.md`` ("spec: ...") it implements.
 - :func:`pso_step`, :func:`pso_population`: the particle swarm update on flattened actor

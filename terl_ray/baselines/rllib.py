@@ -65,9 +65,9 @@ record's ``t`` is the step count when it ran, and ``due_t`` lists the multiples 
 iteration after its point, and one test covers every point an iteration crossed), the
 same convention as TERL's coordinator; a final test runs at the last step.
 
-Entry points: :func:`rllib_trainable` (the Tune function trainable; ``config["run"]`` is a
-RunConfig dict with ``algo`` 'ppo' or 'sac'), :func:`rllib_bundles` (its placement-group
-bundles), :func:`run_rllib` (one run in this process, writes the run folder), and
+Entry points: :func:`rllib_bundles` (a trial's placement-group bundles), :func:`run_rllib`
+(one run in this process, writes the run folder; the Tune trainable
+``terl_ray.service.tune.rllib_trainable`` runs it in a trial), and
 ``python -m terl_ray.baselines.rllib --algo sac --env Hopper-v5 ...`` (one run, no Tune).
 """
 
@@ -89,8 +89,7 @@ import numpy as np
 
 from terl_ray.core.checkpoints import FORMAT as CHECKPOINT_FORMAT
 from terl_ray.core.checkpoints import CheckpointError, choose, set_aside, write_manifest
-from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
-from terl_ray.baselines import RLLIB_ALGOS
+from terl_ray.core.config import RLLIB_ALGOS, ConfigError, RunConfig, from_dict, to_dict, validate
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
@@ -278,7 +277,7 @@ class PolicyTester:
 
     def __init__(self, cfg: RunConfig):
         from terl_ray.core.envs import make_env
-        from terl_ray.core.individual import individual_seeds
+        from terl_ray.loops.individual import individual_seeds
 
         self.cfg = cfg
         # The TD3 baseline's individual 0 tests on this seed too: the same test episodes' starts.
@@ -641,32 +640,6 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     return finish_run(run_dir, cfg, events, wall, perf=perf["timing"], rllib=resolved_settings(cfg))
 
 
-# --------------------------------------------------------------------------- Tune
-
-
-def rllib_trainable(config: dict) -> None:
-    """The Tune function trainable of a ppo/sac trial: ``config["run"]`` is a RunConfig dict.
-
-    Writes our run files into the trial folder, reports TERL's metric names
-    (``terl_ray.core.outputs.metrics_of_test``) at every test, and attaches a Tune checkpoint (our
-    checkpoint folder, hard-linked) whenever the run wrote one; a restored trial resumes
-    from the latest.
-    """
-    from ray import tune
-
-    from terl_ray.service.trials import restore_trial, trial_reporter
-
-    cfg = validate(from_dict(RunConfig, config["run"]))
-    run_dir = Path(tune.get_context().get_trial_dir())
-    run_dir.mkdir(parents=True, exist_ok=True)
-    resume_from, kept = restore_trial(run_dir, STATE_FILE)
-    # Trusted: a trial is restored only by resuming its Tune experiment, which reads Tune's
-    # own pickled state from the same storage first (docs/fault-tolerance.md).
-    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter(),
-                 trust_checkpoint=True) is None:
-        raise RuntimeError("the run was stopped before it finished")
-
-
 # --------------------------------------------------------------------------- CLI
 
 
@@ -695,7 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Path, Path | None]:
     from terl_ray.core.config import load_yaml, run_config
     from terl_ray.core.envs import check_env
-    from terl_ray.run import _parse_set, default_out
+    from terl_ray.core.config import parse_set
+    from terl_ray.core.outputs import default_out
 
     args = build_parser().parse_args(argv)
     if args.resume:
@@ -720,7 +694,7 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
     base = load_yaml(args.config) if args.config else {}
     flags = {"algo": args.algo, "env": args.env, "total_steps": args.total_steps, "seed": args.seed}
     overrides = {k: v for k, v in flags.items() if v is not None}
-    overrides.update(_parse_set(args.set))
+    overrides.update(parse_set(args.set))
     cfg = run_config(base, **overrides)
     if cfg.algo not in RLLIB_ALGOS:
         raise ConfigError(f"algo = {cfg.algo!r}: give --algo ppo or --algo sac (TD3/TERL: python -m terl_ray.run)")

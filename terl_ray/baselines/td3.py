@@ -1,8 +1,8 @@
 """TD3 (ours): the single-agent TD3 baseline on TERL's own code.
 
 This is **not** a second TD3 implementation. A TD3 run is TERL's coordinator
-(:class:`terl_ray.core.coordinator.Coordinator`) with a population of one, so it runs exactly
-the code a TERL individual runs: :class:`terl_ray.core.individual.Individual` (one noisy
+(:class:`terl_ray.loops.coordinator.Coordinator`) with a population of one, so it runs exactly
+the code a TERL individual runs: :class:`terl_ray.loops.individual.Individual` (one noisy
 episode, sigma = ``terl.sigma``), :class:`terl_ray.core.buffer.ReplayBuffer` and
 :class:`terl_ray.core.td3.TD3Learner` (then as many gradient updates as the episode took
 steps), tested every ``terl.test_every`` of its own steps with ``terl.test_episodes``
@@ -54,10 +54,10 @@ def td3_config(data: dict[str, Any] | RunConfig | None = None, **overrides: Any)
 def run_td3_local(cfg: RunConfig):
     """Run the TD3 baseline fully in this process (no Ray); returns (coordinator, events).
 
-    The same code path as ``terl_ray.core.coordinator.run_local`` for TERL, on a one-individual
+    The same code path as ``terl_ray.loops.coordinator.run_local`` for TERL, on a one-individual
     config from :func:`td3_config`.
     """
-    from terl_ray.core.coordinator import run_local
+    from terl_ray.loops.coordinator import run_local
 
     return run_local(td3_config(cfg))
 

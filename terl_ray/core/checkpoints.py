@@ -35,11 +35,12 @@ import hashlib
 import io
 import json
 import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from terl_ray.core.config import ConfigError
+from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict
 
 MANIFEST = "manifest.json"
 #: ``checkpoint_format`` in ``coordinator.json``: 2 = with a manifest (1, implicit: without).
@@ -294,5 +295,54 @@ def probe(ckpt: str | Path) -> None:
                                   f"in it was run: {first}); resume from a checkpoint this terl_ray wrote") from None
 
 
-__all__ = ["CheckpointError", "Choice", "FORMAT", "MANIFEST", "candidates", "choose", "is_legacy", "load_npy",
-           "load_npz", "load_tensors", "probe", "set_aside", "verify", "write_manifest"]
+# The checkpoint folder every loop writes (TERL's, the generation loop): step_<t>, made in a
+# temporary folder and moved into place once complete, pruned to keep_checkpoints.
+#: The prefix of a checkpoint folder's name (the same as :data:`PREFIX`).
+CHECKPOINT_PREFIX = PREFIX
+
+
+def begin_checkpoint(run_dir: str | Path, t: int) -> tuple[Path, Path]:
+    """A fresh temporary folder for the checkpoint at step ``t``, and its final path."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"{CHECKPOINT_PREFIX}{t:010d}"
+    tmp = root / f".tmp_{CHECKPOINT_PREFIX}{t:010d}_{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "individuals").mkdir(parents=True)
+    return tmp, final
+
+
+def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunConfig) -> Path:
+    """Write the driver's state and the config, move ``tmp`` into place atomically and drop
+    the checkpoints beyond ``keep_checkpoints``. Returns the checkpoint folder."""
+    # checkpoint_format: this checkpoint has a manifest (one without it is then damaged).
+    (tmp / "coordinator.json").write_text(json.dumps({**state, "checkpoint_format": FORMAT}))
+    (tmp / "config.json").write_text(json.dumps(to_dict(cfg)))
+    write_manifest(tmp, int(final.name[len(CHECKPOINT_PREFIX):]))  # last: every other file is complete
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    for old in list_checkpoints(run_dir)[: -cfg.keep_checkpoints]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def list_checkpoints(run_dir: str | Path) -> list[Path]:
+    """Complete checkpoints of a run, oldest first (not verified: ``--resume`` picks the
+    newest that matches its manifest, :func:`terl_ray.core.checkpoints.choose`)."""
+    root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(CHECKPOINT_PREFIX)
+                  and (p / "coordinator.json").is_file())
+
+
+def checkpoint_config(ckpt: str | Path) -> RunConfig:
+    """The config a checkpoint was written with."""
+    return from_dict(RunConfig, json.loads((Path(ckpt) / "config.json").read_text()))
+
+
+__all__ = ["CHECKPOINT_PREFIX", "CheckpointError", "Choice", "FORMAT", "MANIFEST", "begin_checkpoint", "candidates",
+           "checkpoint_config", "choose", "commit_checkpoint", "is_legacy", "list_checkpoints", "load_npy", "load_npz",
+           "load_tensors", "probe", "set_aside", "verify", "write_manifest"]

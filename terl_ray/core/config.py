@@ -417,7 +417,7 @@ class ERLRe2Config:
     rates (1e-3 everywhere), the gradient clipping (10) and TD3's constants;
     ``core/mod_neuro_evo.py`` for the head mutation's constants; ``core/agent.py`` for the
     RL agent's exploration noise and the 5,000-transition training threshold. The learner
-    is :class:`terl_ray.core.erl_re2_learner.ERLRe2Learner`, not TERL's TD3 (``td3.*`` other
+    is :class:`terl_ray.algorithms.erl_re2_learner.ERLRe2Learner`, not TERL's TD3 (``td3.*`` other
     than ``learning_starts``, ``buffer_capacity``, ``sample_chunk``, ``device`` and
     ``torch_threads`` does not apply).
     """
@@ -559,8 +559,10 @@ SCHEDULES = ("sequential", "parallel")
 COPY_RULES = ("population_best", "own_best")
 TD3_PRECISIONS = ("float32", "bf16", "auto")
 ALGOS = ("terl", "td3", "ppo", "sac", "erl", "cemrl", "pderl", "erl-re2")
-#: Population methods run by the generation loop (terl_ray.core.generations).
+#: Population methods run by the generation loop (terl_ray.loops.generations).
 GENERATION_ALGOS = ("erl", "cemrl", "pderl", "erl-re2")
+#: RLlib's baselines (terl_ray.baselines.rllib), run through Ray Tune only.
+RLLIB_ALGOS = ("ppo", "sac")
 SAC_REPLAYS = ("uniform", "prioritized")
 #: Actor architectures of ERL and PDERL (``erl.actor``, ``pderl.actor``).
 ERL_ACTORS = ("td3", "authors")
@@ -933,6 +935,20 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` items as dotted overrides (each value read as YAML). Raises
+    ConfigError for an item without ``=``."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r} is invalid: write FIELD=VALUE, e.g. --set td3.batch_size=128")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
 def run_config(data: dict[str, Any] | None = None, **overrides: Any) -> RunConfig:
     """A validated :class:`RunConfig` from a dict (e.g. YAML) plus dotted overrides.
 
@@ -971,6 +987,7 @@ __all__ = [
     "ERLConfig",
     "ERL_TASK_DEFAULTS",
     "GENERATION_ALGOS",
+    "RLLIB_ALGOS",
     "PSOConfig",
     "RLlibConfig",
     "ResourceConfig",
@@ -987,6 +1004,7 @@ __all__ = [
     "from_dict",
     "load_yaml",
     "merge",
+    "parse_set",
     "replace",
     "run_config",
     "to_dict",

@@ -33,7 +33,7 @@ class BufferLostError(RuntimeError):
 
 
 class BudgetReached(Exception):
-    """The run reached its budget inside a batch of rollouts (:meth:`terl_ray.core.generations.Ops.rollouts`).
+    """The run reached its budget inside a batch of rollouts (:meth:`terl_ray.loops.generations.Ops.rollouts`).
 
     Attributes:
         results: one entry per job of the batch, in job order: None for a job that

@@ -72,6 +72,12 @@ class EventLog:
             self._fh.close()
 
 
+def default_out(cfg: RunConfig) -> Path:
+    """The default run folder of a new run: ``runs/<env>-<algo>-s<seed>-<time>``."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{cfg.env}-{cfg.algo}-s{cfg.seed}-{stamp}"
+
+
 def events_path(run_dir: str | Path) -> Path | None:
     """A run folder's event log: ``events.jsonl``, else ``events.jsonl.gz`` (how result
     folders committed to a repository keep it), else None."""

@@ -11,7 +11,7 @@ The deployed actor is what a method's tests run: TERL's (and TD3's) tested indiv
 ERL's and PDERL's champion, CEM-RL's mean actor, and ERL-Re2's better of its champion and
 its RL agent in the last test (its champion between tests). Every method's actor is the
 TD3 MLP (``arch`` "mlp") except ERL-Re2's, the shared encoder plus a linear head
-(``arch`` "encoder_head", :mod:`terl_ray.core.erl_re2_learner`), and ERL's / PDERL's with
+(``arch`` "encoder_head", :mod:`terl_ray.algorithms.erl_re2_learner`), and ERL's / PDERL's with
 ``actor: authors``, the authors' 128-128 LayerNorm tanh actor (``arch`` "authors",
 :mod:`terl_ray.core.erl_actor`).
 
@@ -78,7 +78,7 @@ def encoder_head_actor(obs_dim: int, act_dim: int, encoder_sizes: Sequence[int],
     import torch
     from torch import nn
 
-    from terl_ray.core.erl_re2_learner import Encoder
+    from terl_ray.core.nets import Encoder
 
     if len(encoder_sizes) == 0:
         raise ValueError("an encoder_head policy needs at least one encoder layer (hidden_sizes is empty)")
@@ -390,7 +390,7 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
         if not p.is_dir():
             raise FileNotFoundError(f"{str(p)!r} is not a run folder (no such directory)")
         if not path.is_file():
-            from terl_ray.baselines import RLLIB_ALGOS
+            from terl_ray.core.config import RLLIB_ALGOS
 
             algo = _run_algo(p)
             if algo in RLLIB_ALGOS:

@@ -2,7 +2,7 @@
 
 - :mod:`.actors`: the individual and coordinator actors, placement, resources, restores
   of lost individuals (``RayPopulation``, the Ray implementation of the population
-  interface of :mod:`terl_ray.core.coordinator`);
+  interface of :mod:`terl_ray.loops.coordinator`);
 - :mod:`.buffer_actor`: the shared replay buffer as an actor;
 - :mod:`.experiment`: experiment grids (``tune_configs/*.yaml``) parsed and validated
   (no Ray itself);

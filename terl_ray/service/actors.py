@@ -4,7 +4,7 @@ The Ray edge is ``terl_ray/service/`` (this module, ``buffer_actor.py`` for the 
 replay buffer, ``tune.py`` / ``trials.py`` / ``experiment.py`` for Tune) plus the RLlib
 driver (``baselines/rllib.py``) and the CLI's ``ray.init``. The algorithms are the core's:
 :class:`RayPopulation` implements the ``Population`` interface on actor handles, so the
-same TERL :class:`~terl_ray.core.coordinator.Coordinator` and the same generation loop of
+same TERL :class:`~terl_ray.loops.coordinator.Coordinator` and the same generation loop of
 the population methods run in-process (``LocalPopulation``) or distributed.
 
 Remote calls are coarse: one per evaluation (the episode is pushed to the buffer in one
@@ -25,10 +25,10 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from terl_ray.service.buffer_actor import BufferActor
 from terl_ray.core.config import RunConfig
-from terl_ray.core.coordinator_service import CoordinatorService, precisions_of
+from terl_ray.loops.coordinator_service import CoordinatorService, precisions_of
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError
-from terl_ray.core.individual import Individual
+from terl_ray.loops.individual import Individual
 from terl_ray.core.procinfo import peak_rss_mib
 
 
@@ -352,7 +352,7 @@ def this_node_strategy(soft: bool = False) -> NodeAffinitySchedulingStrategy:
 
 @ray.remote(max_restarts=0)
 class CoordinatorActor(CoordinatorService):
-    """The :class:`~terl_ray.core.coordinator_service.CoordinatorService` as a Ray actor, next to the
+    """The :class:`~terl_ray.loops.coordinator_service.CoordinatorService` as a Ray actor, next to the
     buffer; it creates the buffer actor and the :class:`RayPopulation`, and drives TERL's
     coordinator (terl, td3) or the generation loop of a population method (erl, cemrl).
 
@@ -373,7 +373,7 @@ class CoordinatorActor(CoordinatorService):
             num_cpus=cfg.resources.cpus_buffer, scheduling_strategy=scheduling or this_node_strategy()
         ).remote(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
         # The population is counted by generations.population_config (ERL: k + 1 actors).
-        from terl_ray.core.generations import population_config
+        from terl_ray.loops.generations import population_config
 
         super().__init__(cfg, RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling), run_dir,
                          resume_from=resume_from, sinks=sinks)

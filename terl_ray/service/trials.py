@@ -21,7 +21,7 @@ from terl_ray.core.outputs import metrics_of_test as _metrics
 def trial_bundles(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]:
     """Placement-group bundles of one trial: its driver, then one per individual (a
     population method's count: generations.population_size)."""
-    from terl_ray.core.generations import population_size
+    from terl_ray.loops.generations import population_size
 
     cfg = from_dict(RunConfig, run)
     ind: dict[str, float] = {"CPU": float(cfg.resources.cpus_per_individual or 1.0)}

@@ -47,7 +47,7 @@ def terl_trainable(config: dict) -> None:
     from ray import tune
     from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
-    from terl_ray.run import Prepared, execute
+    from terl_ray.service.driver import Prepared, execute
 
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
@@ -210,22 +210,43 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
     return args, exp, storage
 
 
+def rllib_trainable(config: dict) -> None:
+    """The Tune function trainable of a ppo/sac trial (the RLlib driver, :func:`terl_ray.baselines.rllib.run_rllib`, in a trial): ``config["run"]`` is a RunConfig dict.
+
+    Writes our run files into the trial folder, reports TERL's metric names
+    (``terl_ray.core.outputs.metrics_of_test``) at every test, and attaches a Tune checkpoint (our
+    checkpoint folder, hard-linked) whenever the run wrote one; a restored trial resumes
+    from the latest.
+    """
+    from ray import tune
+
+    from terl_ray.baselines.rllib import STATE_FILE, run_rllib
+
+    cfg = validate(from_dict(RunConfig, config["run"]))
+    run_dir = Path(tune.get_context().get_trial_dir())
+    run_dir.mkdir(parents=True, exist_ok=True)
+    resume_from, kept = restore_trial(run_dir, STATE_FILE)
+    # Trusted: a trial is restored only by resuming its Tune experiment, which reads Tune's
+    # own pickled state from the same storage first (docs/fault-tolerance.md).
+    if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter(),
+                 trust_checkpoint=True) is None:
+        raise RuntimeError("the run was stopped before it finished")
+
+
 def trial_trainable(config: dict) -> None:
     """The Tune function trainable of every grid, chosen per trial by ``config["run"]["algo"]``:
     terl/td3/erl/cemrl/pderl/erl-re2 trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
-    (:func:`terl_ray.baselines.rllib.rllib_trainable`). So one grid may mix them."""
-    from terl_ray.baselines import RLLIB_ALGOS
+    (:func:`rllib_trainable`). So one grid may mix them."""
+    from terl_ray.core.config import RLLIB_ALGOS
 
     if config["run"].get("algo") in RLLIB_ALGOS:
-        from terl_ray.baselines.rllib import rllib_trainable
-
         return rllib_trainable(config)
     return terl_trainable(config)
 
 
 def trial_resources(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]:
     """Placement-group bundles of one trial, chosen per trial like :func:`trial_trainable`."""
-    from terl_ray.baselines import RLLIB_ALGOS
+    from terl_ray.core.config import RLLIB_ALGOS
 
     if run.get("algo") in RLLIB_ALGOS:
         from terl_ray.baselines.rllib import rllib_bundles
@@ -246,7 +267,7 @@ def _trainable_for(exp: Experiment):
 def run_experiment(args: argparse.Namespace, exp: Experiment, storage: Path):
     from ray import tune
 
-    from terl_ray.run import init_ray
+    from terl_ray.service.driver import init_ray
 
     init_ray(args.address, args.num_cpus)
     trainable = _trainable_for(exp)

@@ -194,7 +194,7 @@ def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path,
     checkpoint, then a restarted trial continues from that checkpoint."""
     from ray import tune
 
-    from terl_ray.baselines.rllib import rllib_trainable
+    from terl_ray.service.tune import rllib_trainable
     from terl_ray.core.outputs import metrics_of_test as _metrics
 
     trial_dir = tmp_path / "trial"

@@ -71,7 +71,7 @@ def test_job_submit_to_a_real_head(tmp_path):
     assert "done: terl on Pendulum-v1 seed 1: 1,200 steps" in logs
     assert not leftover_processes(r["temp_dir"]), "Ray processes outlived the head's shutdown"
 
-    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.core.outputs import read_events
 
     for name in ("config.yaml", "events.jsonl", "tests.csv", "learning_curve.png", "summary.json"):

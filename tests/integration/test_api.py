@@ -60,8 +60,8 @@ def test_train_returns_the_run_and_reports_progress(local_run):
 
 
 def test_policy_files_hold_the_tested_actors(local_run):
-    from terl_ray.core.coordinator import list_checkpoints
-    from terl_ray.core.individual import Individual
+    from terl_ray.core.checkpoints import list_checkpoints
+    from terl_ray.loops.individual import Individual
 
     result, _ = local_run
     last = result.tests.iloc[-1]
@@ -94,7 +94,7 @@ def test_play_replays_the_last_test(local_run, capsys):
     that test ran (nothing trained after it), so the returns are equal, not just close.
     """
     from terl_ray.core.envs import make_env
-    from terl_ray.core.individual import individual_seeds
+    from terl_ray.loops.individual import individual_seeds
     from terl_ray.play import main, run_episodes
 
     result, _ = local_run
@@ -142,13 +142,13 @@ def test_play_says_in_one_line_when_rendering_is_unavailable(tmp_path, monkeypat
 
 
 def test_bad_input_raises_before_any_work(tmp_path, monkeypatch):
-    import terl_ray.run
+    import terl_ray.service.driver
 
     def no(*a, **k):
         raise AssertionError("work started for a refused run")
 
-    monkeypatch.setattr(terl_ray.run, "init_ray", no)
-    monkeypatch.setattr(terl_ray.run, "execute", no)
+    monkeypatch.setattr(terl_ray.service.driver, "init_ray", no)
+    monkeypatch.setattr(terl_ray.service.driver, "execute", no)
     out = tmp_path / "x"
     cases = [
         (dict(config=RunConfig(), env="Hopper-v5"), "config= and env= both given"),
@@ -202,7 +202,7 @@ def test_stopped_in_process_run_has_a_policy_and_resumes(tmp_path):
     """Ctrl-C of an in-process run stops after the iteration, with a checkpoint and
     policy.pt; the resumed run keeps the best test from before the stop."""
     from terl_ray.core.config import run_config
-    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.core.faults import SignalOnEvent
     from terl_ray.core.policy import load_policy
     from terl_ray.run import Prepared, execute, prepare

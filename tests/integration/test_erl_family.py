@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from terl_ray.core.config import cemrl_settings, erl_re2_settings, erl_settings, pderl_settings, run_config, to_dict
-from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 from tests.unit.replay_cemrl import check_cemrl_log

@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from terl_ray.core.config import run_config, to_dict
-from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 from .test_erl_family import TINY, replay

@@ -8,7 +8,7 @@ import math
 import os
 
 
-from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 from .test_service import check_log, write_yaml
@@ -119,7 +119,7 @@ def test_restored_individual_has_its_checkpoint_weights_and_the_controller_keeps
     import ray
 
     from terl_ray.service.actors import start_coordinator
-    from terl_ray.core.individual import Individual
+    from terl_ray.loops.individual import Individual
 
     cfg = tiny_cfg(schedule="sequential", total_steps=6000, checkpoint_every=2400)
     out = tmp_path / "restore"

@@ -79,8 +79,8 @@ def test_playing_a_policy_file_gives_its_test_returns(run, which):
     equal, not close, only if the file holds the very actor that test ran (for ERL-Re2:
     the encoder and head, through their own network code)."""
     from terl_ray.core.envs import make_env
-    from terl_ray.core.generations import TEST_INDIVIDUAL
-    from terl_ray.core.individual import individual_seeds
+    from terl_ray.loops.generations import TEST_INDIVIDUAL
+    from terl_ray.loops.individual import individual_seeds
     from terl_ray.play import run_episodes
 
     algo, result, tests = run
@@ -98,7 +98,7 @@ def test_final_policy_is_the_best_of_the_last_round_of_tests():
     does): right after a round, the one that tested best; between rounds, the first."""
     from types import SimpleNamespace
 
-    from terl_ray.core.generations import GenerationLoop
+    from terl_ray.loops.generations import GenerationLoop
 
     a, b = np.zeros(3, np.float32), np.ones(3, np.float32)
     method = SimpleNamespace(generation=4, deployed=lambda: [("champion", 2, a), ("rl", 5, b)])
@@ -120,7 +120,7 @@ def test_stop_then_resume_keeps_the_policy_files(run, tmp_path):
     """A stop at a checkpoint leaves policy.pt at that checkpoint's step; the resumed run
     ends with the straight run's policy files (same best test, same final actor)."""
     from terl_ray.core.config import run_config
-    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.core.faults import SignalOnEvent
     from terl_ray.core.policy import load_policy
     from terl_ray.run import Prepared, execute, prepare

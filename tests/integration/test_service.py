@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from terl_ray.core.config import to_dict
-from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints
+from terl_ray.loops.coordinator import Coordinator, LocalPopulation
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 

@@ -47,7 +47,7 @@ def cli_args(out: Path, seed: int, algo: str = "terl", ratio: float | None = Non
 
 def run_in_process(out: Path, argv: list[str]) -> Path:
     """The CLI's run without Ray: same config resolution, same writers."""
-    from terl_ray.core.coordinator import Coordinator, LocalPopulation
+    from terl_ray.loops.coordinator import Coordinator, LocalPopulation
     from terl_ray.core.outputs import EventLog, summarise, write_config, write_summary, write_tests_csv
     from terl_ray.run import build_parser, resolve_config
 

@@ -84,7 +84,7 @@ def test_gzipped_log_reads_the_same_and_other_folders_give_none(tmp_path):
 
 def test_a_real_run_agrees_with_the_state_it_ended_in(tmp_path):
     from terl_ray.analysis.results import stage2_start
-    from terl_ray.core.coordinator import Coordinator, LocalPopulation
+    from terl_ray.loops.coordinator import Coordinator, LocalPopulation
     from terl_ray.core.outputs import EventLog, summarise, write_config, write_summary, write_tests_csv
     from terl_ray.run import build_parser, resolve_config
 

@@ -234,7 +234,7 @@ def test_real_own_best_run_replays():
     and the run copied an explorer episode that did not beat B[b], which population_best
     would not have copied (so the same log fails the default rule's replay)."""
     from terl_ray.analysis.diagnostics import copy_counts
-    from terl_ray.core.coordinator import run_local
+    from terl_ray.loops.coordinator import run_local
 
     from .test_core_run import cfg_of, strip
 

@@ -14,7 +14,8 @@ import pytest
 
 from terl_ray.core.checkpoints import MANIFEST, CheckpointError, verify, write_manifest
 from terl_ray.core.config import run_config
-from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints
+from terl_ray.loops.coordinator import Coordinator, LocalPopulation
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 #: n = 2: iterations of 800 steps; checkpoints at 800 and 1,600 (the stop), 2,400 at the end.
@@ -34,7 +35,7 @@ def _algo_events(events):
 
 
 def _straight(cfg, d):
-    from terl_ray.core.generations import run_generations_local
+    from terl_ray.loops.generations import run_generations_local
 
     d.mkdir()
     if cfg.algo == "terl":
@@ -113,7 +114,7 @@ class _Marker:
 def test_pickled_object_in_an_individual_file_is_refused_and_never_runs(stopped, tmp_path, capsys):
     import torch
 
-    from terl_ray.core.individual import Individual
+    from terl_ray.loops.individual import Individual
 
     cfg, d = _copy(stopped, "terl", tmp_path)
     marker = tmp_path / "ran.txt"

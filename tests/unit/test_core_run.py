@@ -12,7 +12,8 @@ import json
 import pytest
 
 from terl_ray.core.config import run_config
-from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints, run_local
+from terl_ray.loops.coordinator import Coordinator, LocalPopulation, run_local
+from terl_ray.core.checkpoints import list_checkpoints
 
 from .replay import check_event_log
 

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from terl_ray.core.config import ConfigError, cemrl_settings, erl_settings, run_config
-from terl_ray.core.coordinator import LocalPopulation, list_checkpoints
-from terl_ray.core.generations import GenerationLoop, population_config, population_size, run_generations_local
+from terl_ray.loops.coordinator import LocalPopulation
+from terl_ray.core.checkpoints import list_checkpoints
+from terl_ray.loops.generations import GenerationLoop, population_config, population_size, run_generations_local
 
 from .replay_cemrl import check_cemrl_log
 from .replay_erl import check_erl_log
@@ -437,7 +438,7 @@ def test_erl_grids():
 
 def test_rollout_is_idempotent_per_key():
     from terl_ray.core.buffer import ReplayBuffer
-    from terl_ray.core.individual import Individual
+    from terl_ray.loops.individual import Individual
 
     cfg = cfg_of("erl", **ERL_OVER)
     buf = ReplayBuffer(3, 1, 10_000)

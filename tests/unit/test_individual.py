@@ -1,4 +1,4 @@
-"""Unit tests of :class:`terl_ray.core.individual.Individual` (no Ray): what goes into the
+"""Unit tests of :class:`terl_ray.loops.individual.Individual` (no Ray): what goes into the
 buffer, with which noise, and what never does."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 from terl_ray.core.buffer import ReplayBuffer
 from terl_ray.core.config import run_config
 from terl_ray.core.errors import NonFiniteError
-from terl_ray.core.individual import Individual
+from terl_ray.loops.individual import Individual
 
 
 class RecordingBuffer(ReplayBuffer):

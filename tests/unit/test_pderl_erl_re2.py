@@ -12,8 +12,9 @@ import pytest
 
 from terl_ray.core.config import (ConfigError, ERLRe2Config, PDERLConfig, erl_re2_settings, field_help,
                                   pderl_settings, run_config)
-from terl_ray.core.coordinator import LocalPopulation, list_checkpoints
-from terl_ray.core.generations import GenerationLoop, population_config, population_size, run_generations_local
+from terl_ray.loops.coordinator import LocalPopulation
+from terl_ray.core.checkpoints import list_checkpoints
+from terl_ray.loops.generations import GenerationLoop, population_config, population_size, run_generations_local
 
 from .replay_erl_re2 import check_erl_re2_log
 from .replay_pderl import check_pderl_log

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from terl_ray.core.config import run_config
-from terl_ray.core.coordinator import Coordinator, LocalPopulation
+from terl_ray.loops.coordinator import Coordinator, LocalPopulation
 
 
 class JournalPopulation(LocalPopulation):

@@ -66,47 +66,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from terl_ray.core.nets import AuthorsLayerNorm, Encoder
 from terl_ray.core.td3 import resolve_device
 
 if TYPE_CHECKING:
     from terl_ray.core.config import ERLRe2Config
-
-
-class AuthorsLayerNorm(nn.Module):
-    """``core/ddpg.py`` ``LayerNorm``: ``gamma (x - mean) / (std + eps) + beta``, unbiased std."""
-
-    def __init__(self, features: int, eps: float = 1e-6):
-        super().__init__()
-        self.gamma = nn.Parameter(torch.ones(features))
-        self.beta = nn.Parameter(torch.zeros(features))
-        self.eps = eps
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        mean = x.mean(-1, keepdim=True)
-        std = x.std(-1, keepdim=True)
-        return self.gamma * (x - mean) / (std + self.eps) + self.beta
-
-
-class Encoder(nn.Module):
-    """``shared_state_embedding``: Linear -> LN -> tanh, twice (400, ls)."""
-
-    def __init__(self, obs_dim: int, sizes: Sequence[int], layer_norm: bool):
-        super().__init__()
-        self.layers = nn.ModuleList()
-        dims = [obs_dim, *sizes]
-        for a, b in zip(dims, dims[1:]):
-            self.layers.append(nn.Linear(a, b))
-            if layer_norm:
-                self.layers.append(AuthorsLayerNorm(b))
-        self.layer_norm = layer_norm
-
-    def forward(self, s: torch.Tensor) -> torch.Tensor:
-        x = s
-        for m in self.layers:
-            x = m(x)
-            if isinstance(m, AuthorsLayerNorm) or not self.layer_norm:
-                x = torch.tanh(x)
-        return x
 
 
 class _ValueNet(nn.Module):

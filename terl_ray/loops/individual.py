@@ -80,7 +80,7 @@ class Individual:
         self.test_env = make_env(cfg.env, seeds["test_env"])
         self.rng = np.random.default_rng(seeds["rng"])
         if cfg.algo == "erl-re2":  # the shared encoder, heads, critic and PeVFA of ERL-Re2
-            from terl_ray.core.erl_re2_learner import ERLRe2Learner
+            from terl_ray.algorithms.erl_re2_learner import ERLRe2Learner
 
             self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
                                          cfg.td3.device, seeds["net"])

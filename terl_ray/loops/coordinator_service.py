@@ -1,8 +1,8 @@
 """The run as its driver sees it, for every method: :class:`CoordinatorService`.
 
-It wraps the method's loop (TERL's :class:`~terl_ray.core.coordinator.Coordinator`, or the
-:class:`~terl_ray.core.generations.GenerationLoop` of ERL / CEM-RL, chosen by
-:func:`~terl_ray.core.generations.make_driver`) with the event log, the checkpoint rule and
+It wraps the method's loop (TERL's :class:`~terl_ray.loops.coordinator.Coordinator`, or the
+:class:`~terl_ray.loops.generations.GenerationLoop` of ERL / CEM-RL, chosen by
+:func:`~terl_ray.loops.generations.make_driver`) with the event log, the checkpoint rule and
 the policy files. In its own module so that the loops do not import it back.
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from terl_ray.core.config import RunConfig
-from terl_ray.core.coordinator import Event, Population
+from terl_ray.loops.coordinator import Event, Population
 from terl_ray.core.envs import check_env
-from terl_ray.core.generations import make_driver
+from terl_ray.loops.generations import make_driver
 
 
 def precisions_of(infos: list[dict]) -> str:
@@ -146,5 +146,5 @@ class CoordinatorService:
 
 
 # The checkpoint folder of any driver of a population (this coordinator, the generation
-# loop of terl_ray.core.generations): individuals/<i>.pt, buffer.npz, coordinator.json (the
+# loop of terl_ray.loops.generations): individuals/<i>.pt, buffer.npz, coordinator.json (the
 # driver's state, with "num_events"), config.json, plus the driver's own files.

@@ -3,8 +3,8 @@ coordinator drives TERL. No Ray here.
 
 A method (:mod:`terl_ray.algorithms`) decides what happens in a generation; this loop
 carries it out through the coordinator's population interface
-(:class:`~terl_ray.core.coordinator.Population`: ``submit``/``gather`` on individuals and on
-``"buffer"``), so the same code runs on :class:`~terl_ray.core.coordinator.LocalPopulation`
+(:class:`~terl_ray.loops.coordinator.Population`: ``submit``/``gather`` on individuals and on
+``"buffer"``), so the same code runs on :class:`~terl_ray.loops.coordinator.LocalPopulation`
 in-process and on :class:`~terl_ray.service.actors.RayPopulation`, where the calls of one batch
 (e.g. every member's evaluation) run at the same time on their actors. What the method
 may ask is :class:`Ops`: rollouts (evaluations), training, actor weights, any other call
@@ -47,7 +47,7 @@ The loop owns what every method shares, under the project's protocol
   checkpoint (the last one holds the last good state; ``--resume`` continues from it).
 
 It has the interface the coordinator actor and ``run.py`` use of a
-:class:`~terl_ray.core.coordinator.Coordinator` (``run_iteration`` runs one generation,
+:class:`~terl_ray.loops.coordinator.Coordinator` (``run_iteration`` runs one generation,
 ``done``, ``finish``, ``checkpoint``, ``checkpoint_due``, ``load_checkpoint``,
 ``progress``, ``timing``), so everything around it is shared.
 """
@@ -66,7 +66,7 @@ from terl_ray.algorithms import method_class
 from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.checkpoints import load_npz
 from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
-from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
+from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BudgetReached, BufferLostError, NonFiniteError
@@ -233,7 +233,7 @@ class Ops:
 
 class GenerationLoop:
     """Runs a population method (``cfg.algo`` in ``GENERATION_ALGOS``) over a
-    :class:`~terl_ray.core.coordinator.Population` built from :func:`population_config`.
+    :class:`~terl_ray.loops.coordinator.Population` built from :func:`population_config`.
 
     Args:
         cfg: validated run config.

@@ -1,0 +1,382 @@
+"""The driver of one run: everything checked before Ray starts, then the run itself, on
+the Ray coordinator actor or in this process, writing the run folder's outputs as its
+events arrive.
+
+Shared by the CLI (``python -m terl_ray.run``, a thin parser over this module),
+``terl_ray.train`` (:mod:`terl_ray.api`) and the Tune trainable (:mod:`.tune`):
+
+- :func:`prepare_new` / :func:`prepare_resume`: a :class:`Prepared` run (config, run
+  folder, checkpoint to resume from), every check done before Ray;
+- :func:`apply_algo`: what the chosen algorithm fixes in a validated config;
+- :func:`init_ray`; :func:`execute`: run (or resume) and write the outputs.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from terl_ray.core.config import ConfigError, RunConfig, run_config, to_dict
+from terl_ray.core.envs import check_env
+from terl_ray.core.outputs import default_out
+from terl_ray.core.progress import DEFAULT_EVERY_S
+
+#: Presets the CLI and ``terl_ray.train`` start from when no config is given (flags override them).
+PRESETS: dict[str, dict[str, Any]] = {
+    # Short demo: learns Pendulum from about -1200 (random) to about -200 in minutes.
+    "quick": {
+        "env": "Pendulum-v1",
+        "total_steps": 20_000,
+        "checkpoint_every": 5_000,
+        "td3": {"learning_starts": 1_000},
+        "terl": {"test_every": 1_000},
+    },
+    # The paper's protocol: every default of TERL-SPEC.md (1M steps, n = 5, ...).
+    "paper": {},
+}
+
+
+
+def apply_algo(cfg: RunConfig, schedule_given: bool) -> RunConfig:
+    """What the chosen algorithm fixes in a validated config (the CLI and
+    ``terl_ray.train`` alike). Raises ConfigError for an algorithm this driver cannot run.
+
+    Args:
+        cfg: the validated config.
+        schedule_given: whether the user chose the schedule (else td3 runs sequential).
+    """
+    if cfg.algo == "td3":
+        # The TD3 baseline is one individual that always trains: n = 1, and ratio 1.0 keeps
+        # it in stage 1 (no stage switch in its log), as the Tune grids do. With one
+        # individual there is nothing to overlap: the schedule is sequential (a test runs
+        # right after the episode that crossed its point) unless one is asked for.
+        fixed = {"terl.pop_size": 1, "terl.ratio": 1.0}
+        if not schedule_given:
+            fixed["schedule"] = "sequential"
+        cfg = run_config(to_dict(cfg), **fixed)
+    elif cfg.algo in ("ppo", "sac"):
+        raise ConfigError(f"algo = {cfg.algo!r} runs through Ray Tune (RLlib): use "
+                          "python -m terl_ray.tune tune_configs/baselines_smoke.yaml")
+    return cfg
+
+
+def _stopped_on_error(run_dir: Path) -> bool:
+    """The run's summary says it stopped on an error: it may continue from its last
+    (good) checkpoint, e.g. after a fix."""
+    import json
+
+    try:
+        return bool(json.loads((run_dir / "summary.json").read_text()).get("stopped"))
+    except (OSError, ValueError):
+        return False
+
+
+def new_run_dir(run_dir: Path, flag: str = "--out") -> Path:
+    """Create a fresh run folder; an existing one that holds anything is refused
+    (ConfigError naming ``flag``): a run folder is never overwritten."""
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise ConfigError(
+            f"{flag} {str(run_dir)!r} already holds a run: pass --resume {run_dir} to continue it, or a fresh {flag}"
+            if flag == "--out" else
+            f"{flag}={str(run_dir)!r} already holds a run: give a fresh folder, or continue that run with "
+            f"python -m terl_ray.run --resume {run_dir}"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+class Prepared:
+    """Everything checked and decided before Ray starts."""
+
+    def __init__(self, cfg: RunConfig, run_dir: Path, resume_from: Path | None, kept_events: int,
+                 damaged: list | None = None, notes: list[str] | None = None):
+        self.cfg, self.run_dir, self.resume_from, self.kept_events = cfg, run_dir, resume_from, kept_events
+        #: Newer checkpoints found damaged on --resume, (folder, reason): set aside by execute.
+        self.damaged = list(damaged or [])
+        #: Lines execute prints before it resumes (damage found, steps redone).
+        self.notes = list(notes or [])
+        #: Environment steps the log had reached past the checkpoint (None: not known).
+        self.redone: int | None = None
+
+
+def steps_redone(run_dir: Path, ckpt: Path, ckpt_t: int) -> int:
+    """Environment steps the run had reached past ``ckpt`` (in its log): what a resume
+    from it collects again."""
+    from terl_ray.core.outputs import read_events
+
+    last = max((int(e["t"]) for e in read_events(run_dir / "events.jsonl") if isinstance(e.get("t"), int)), default=0)
+    return max(0, last - int(ckpt_t))
+
+
+def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> Prepared:
+    """A resume of ``run_dir`` checked before Ray starts: its newest checkpoint that matches
+    its manifest (damaged newer ones reported), every file of it readable without
+    unpickling any object, its config with ``sets`` (``resources.*`` only: the caller
+    checks) applied. Raises ConfigError (or CheckpointError) naming the fix."""
+    import json
+
+    from terl_ray.core.checkpoints import checkpoint_config, choose, probe, step_of
+
+    if not run_dir.is_dir():
+        raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder")
+    if (run_dir / "summary.json").exists() and not _stopped_on_error(run_dir):
+        raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
+    choice = choose(run_dir, trust=trust)
+    ckpt = choice.ckpt
+    probe(ckpt)
+    cfg = checkpoint_config(ckpt)
+    if sets:
+        cfg = run_config(to_dict(cfg), **sets)
+    check_env(cfg.env)
+    check_precision(cfg)
+    st = json.loads((ckpt / "coordinator.json").read_text())
+    kept = st["num_events"]
+    notes = choice.lines()
+    redone = steps_redone(run_dir, ckpt, step_of(ckpt))
+    if choice.damaged:
+        notes.append(f"resuming from the older checkpoint {ckpt.name} instead: {redone} steps since it are redone")
+    prep = Prepared(cfg, run_dir, ckpt, kept, damaged=choice.damaged, notes=notes)
+    prep.redone = redone
+    return prep
+
+
+def prepare_new(cfg: RunConfig, out: Path | None) -> Prepared:
+    """A new run of the validated ``cfg`` checked before Ray starts: its environment, its
+    precision on this machine, and a fresh run folder (``out``, else
+    :func:`~terl_ray.core.outputs.default_out`). Raises ConfigError."""
+    check_env(cfg.env)
+    check_precision(cfg)
+    run_dir = new_run_dir(out if out is not None else default_out(cfg))
+    return Prepared(cfg, run_dir, None, 0)
+
+
+def check_precision(cfg: RunConfig) -> None:
+    """``td3.precision`` as this machine would run it: 'bf16' on a CPU without AMX is
+    refused here, before Ray starts (the learner checks again where it runs)."""
+    if cfg.algo in ("ppo", "sac") or cfg.td3.precision == "float32":
+        return
+    from terl_ray.core.td3 import resolve_device, resolve_precision
+
+    try:
+        resolve_precision(cfg.td3.precision, resolve_device(cfg.td3.device))
+    except (ValueError, RuntimeError) as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def init_ray(address: str | None, num_cpus: int) -> None:
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS")
+    if ray.is_initialized():
+        return
+    if address:
+        ray.init(address=address, log_to_driver=True)
+    else:
+        # address="local": always a fresh local Ray, even if `ray start` left one running.
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
+
+
+def execute(prep: Prepared, progress: bool | str | None = True, stop_after_iterations: int | None = None,
+            on_events: Any = None, scheduling: Any = None, coordinator_sinks: Any = (),
+            local: bool = False, progress_every_s: float = DEFAULT_EVERY_S, quiet: bool = False) -> dict | None:
+    """Run (or resume) on the current Ray, or in this process; write outputs as events arrive.
+
+    Args:
+        prep: from :func:`prepare` (or built directly: config, run folder, checkpoint).
+        progress: ``True`` or ``"bar"`` draws a progress bar; ``False`` or ``"lines"``
+            prints a rounded line per test, at most one per ``progress_every_s``
+            (:mod:`terl_ray.core.progress`); ``None`` or ``"off"`` prints no progress.
+        stop_after_iterations: stop (with a checkpoint) after this many iterations.
+        on_events: called as ``on_events(new_events, run_dir)`` after every iteration
+            (the Tune trainable and ``terl_ray.train(progress=...)`` report through it).
+        scheduling: a Ray scheduling strategy for all the run's actors (a Tune trial's
+            placement group); default: coordinator and buffer on this node, individuals
+            spread over the cluster.
+        coordinator_sinks: picklable event subscribers run inside the coordinator
+            (fault drills: :mod:`terl_ray.core.faults`).
+        local: run the coordinator and the population in this process (no Ray at all):
+            :class:`~terl_ray.loops.coordinator_service.CoordinatorService` on a
+            :class:`~terl_ray.loops.coordinator.LocalPopulation`. The run folder is the same.
+        progress_every_s: shortest interval between two progress lines, in seconds.
+        quiet: no progress and no summary line (what a stop or a resume does is still
+            printed).
+
+    The coordinator writes ``events.jsonl`` (see
+    :class:`~terl_ray.loops.coordinator_service.CoordinatorService`) and the policy files; this function
+    only reads the events, and writes the test table, TensorBoard files (``tb/``), the
+    curve and the summary from them, so stopping the driver at any moment loses no event.
+
+    Returns the summary, or None if stopped early (Ctrl-C / SIGTERM /
+    ``stop_after_iterations``), in which case a checkpoint has been written and
+    ``--resume`` continues the run.
+    """
+    import threading
+
+    from terl_ray.core.outputs import (TensorBoardLog, finish_run, plot_learning_curve, read_events,
+                          remove_partial_checkpoints, truncate_events, write_config, write_tests_csv)
+    from terl_ray.core.procinfo import peak_rss_mib
+    from terl_ray.core.progress import LineProgress
+
+    mode = "off" if quiet else {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
+    if mode not in ("bar", "lines", "off"):
+        raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
+    cfg, run_dir = prep.cfg, prep.run_dir
+    events_path = run_dir / "events.jsonl"
+    if prep.resume_from is not None:
+        from terl_ray.core.checkpoints import set_aside
+
+        for line in prep.notes:
+            print(line, file=sys.stderr, flush=True)
+        set_aside(prep.damaged)  # damaged.step_<t>: kept for a look, never resumed from or pruned
+        moved = truncate_events(events_path, prep.kept_events)
+        remove_partial_checkpoints(run_dir)
+        if (run_dir / "summary.json").exists():  # it stopped on an error: keep that summary aside
+            os.replace(run_dir / "summary.json", run_dir / f"summary.stopped.{int(time.time())}.json")
+        redone = "" if prep.redone is None else f", {prep.redone} steps redone"
+        print(f"resuming {run_dir} from {prep.resume_from.name} ({moved} later events set aside{redone})", flush=True)
+    write_config(run_dir, cfg)  # on resume: the checkpoint's config, with any new resources
+    events = read_events(events_path)
+    if local:
+        from terl_ray.loops.coordinator import LocalPopulation
+        from terl_ray.loops.coordinator_service import CoordinatorService
+        from terl_ray.loops.generations import population_config
+
+        # population_config: a population method's own number of individuals (TERL's cfg as is)
+        service = CoordinatorService(cfg, LocalPopulation(population_config(cfg)), run_dir, prep.resume_from,
+                                     coordinator_sinks)
+
+        def call(method: str) -> Any:
+            return getattr(service, method)()
+    else:
+        import ray
+
+        from terl_ray.service.actors import start_coordinator
+
+        coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
+
+        def call(method: str) -> Any:
+            return ray.get(getattr(coord, method).remote())
+    t_start = time.perf_counter()
+    state = call("progress")
+    bar = lines = None
+    if mode == "bar":
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.total_steps, initial=min(state["t"], cfg.total_steps), unit="step",
+                   dynamic_ncols=True, desc=f"{cfg.algo} {cfg.env}")
+    elif mode == "lines":
+        lines = LineProgress(cfg.total_steps, t0=state["t"], every_s=progress_every_s, history=events)
+    tb = TensorBoardLog(run_dir, history=events)
+    best_test = best_test_return(events)
+    stopped = False
+    iterations = 0
+    signals: list[int] = []
+
+    def _sigterm(*_):  # ray job stop sends SIGTERM: stop like Ctrl-C
+        raise KeyboardInterrupt
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old: dict[int, Any] = {}
+    if main_thread:
+        if local:
+            # In this process the iteration itself would be interrupted half-done: a
+            # signal only asks to stop after it (checked between iterations).
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, lambda signum, frame: signals.append(signum))
+        else:
+            # Both stop like Ctrl-C, whatever handler the caller had installed for SIGINT.
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, _sigterm)
+    try:
+        done = state["done"]
+        # A resumed run always logs its `resumed` record, even one that had finished all its
+        # steps (killed before writing its summary): that call only writes the record.
+        pending = prep.resume_from is not None
+        while not done or pending:
+            pending = False
+            new = call("run_iteration")
+            iterations += 1
+            if not quiet:
+                for e in new:  # a population method's start: how often its RL actor joins the population
+                    if e.get("kind") == "algorithm" and e.get("injection_period") is not None:
+                        print(f"{e['algo']}: the RL actor is injected into the population every "
+                              f"{e['injection_period']} generation(s)", flush=True)
+            events.extend(new)
+            tb.add(new)
+            if any(e["kind"] == "test" for e in new):
+                write_tests_csv(run_dir, events)
+                best_test = best_test_return(events)
+            if on_events is not None:
+                on_events(new, run_dir)
+            state = call("progress")
+            done = state["done"]
+            if bar is not None:
+                bar.n = min(state["t"], cfg.total_steps)
+                bar.set_postfix(stage=state["stage"], best_test=None if best_test is None else round(best_test, 1))
+                bar.refresh()
+            elif lines is not None:
+                lines.update(new, state["t"], state["stage"], done=done)
+            if not done and (signals or (stop_after_iterations is not None and iterations >= stop_after_iterations)):
+                raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        stopped = True
+        if bar is not None:
+            bar.close()
+        print("\nstopping: writing a checkpoint ...", flush=True)
+        # Queued behind the iteration the coordinator may still be running: that iteration
+        # finishes, its events are logged, then the checkpoint counts them.
+        call("checkpoint")
+        print(f"stopped at t={call('progress')['t']}; continue with: "
+              f"python -m terl_ray.run --resume {run_dir}", flush=True)
+    except BaseException:
+        tb.close()
+        raise
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if bar is not None and not stopped:
+            bar.close()
+    call("close_log")
+    events = read_events(events_path)  # the log as the coordinator wrote it: the whole truth
+    tb.catch_up(events)
+    tb.close()
+    write_tests_csv(run_dir, events)
+    plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} on {cfg.env} (seed {cfg.seed})")
+    perf = call("perf")
+    perf["peak_rss_mib"]["driver"] = peak_rss_mib()
+    if not local:
+        ray.get(coord.shutdown.remote())
+        ray.kill(coord)
+    if stopped:
+        return None
+    wall = events[-1].get("wall_time", time.perf_counter() - t_start) if events else 0.0
+    extra: dict[str, Any] = {}
+    if state.get("stopped"):
+        # Stopped on an error (a non-finite number, a lost buffer): no checkpoint was taken
+        # after it, so the last one holds the last good state.
+        from terl_ray.core.checkpoints import list_checkpoints
+
+        ckpts = list_checkpoints(run_dir)
+        last = f"{ckpts[-1].name} is intact" if ckpts else "none was written yet"
+        print(f"error: the run stopped: {state['stopped']}; its last checkpoint ({last}): after a fix, "
+              f"continue with python -m terl_ray.run --resume {run_dir}", file=sys.stderr, flush=True)
+        extra["stopped"] = state["stopped"]
+    return finish_run(run_dir, cfg, events, wall, echo=not quiet,
+                      perf={k: v for k, v in perf.items() if k != "individuals"}, **extra)
+
+
+def best_test_return(events: list[dict]) -> float | None:
+    """The highest finite test return_mean of a log (None if there is none)."""
+    import math
+
+    vals = [e.get("return_mean") for e in events if e.get("kind") == "test"]
+    vals = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
+    return max(vals, default=None)
+
+
+__all__ = ["PRESETS", "Prepared", "apply_algo", "best_test_return", "check_precision", "default_out", "execute",
+           "init_ray", "new_run_dir", "prepare_new", "prepare_resume", "steps_redone"]
