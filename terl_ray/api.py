@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
+from terl_ray.algorithms.registry import sections
 from terl_ray.core.config import (ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
                                   validate)
 
@@ -30,8 +31,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from terl_ray.core.policy import Policy
 
-#: The config sections that ``train`` takes as one dict each.
-SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl", "pderl", "erl_re2")
+#: The config sections that ``train`` takes as one dict each: the shared ones, then each
+#: method's (:func:`terl_ray.algorithms.registry.sections`).
+SECTIONS = tuple(dict.fromkeys(("td3", "pso", "terl", "resources", *sections())))
 
 ProgressFn = Callable[[int, dict], None]
 

@@ -14,8 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from terl_ray.core.config import (GENERATION_ALGOS, ConfigError, RunConfig, load_yaml, merge, parse_set, run_config,
-                                  section_of)
+from terl_ray.algorithms.registry import method, names, runs_on
+from terl_ray.core.config import ConfigError, RunConfig, load_yaml, merge, parse_set, run_config
 from terl_ray.core.progress import DEFAULT_EVERY_S
 # The library this CLI calls, re-exported for scripts and tests that import it from here.
 from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_precision, default_out,
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run TERL (Two-stage Evolutionary RL) or one of the methods it is compared with (td3, erl, cemrl, pderl, erl-re2, RLlib ppo / sac) under one protocol, on Ray or in-process.",
     )
     p.add_argument("--env", help="gymnasium id with a Box action space (quick preset: Pendulum-v1)")
-    p.add_argument("--algo", choices=["terl", "td3", "erl", "cemrl", "pderl", "erl-re2"],
+    p.add_argument("--algo", choices=names(cli=True),
                    help="terl (default), the td3 single-agent baseline, or the evolutionary baselines "
                         "erl (ERL, TD3 variant), cemrl (CEM-RL), pderl (PDERL, TD3 variant) and erl-re2 (ERL-Re2)")
     p.add_argument("--total-steps", type=int, help="total environment steps of all individuals")
@@ -80,10 +80,10 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     overrides = {k: v for k, v in flags.items() if v is not None}
     overrides.update(parse_set(args.set))
     cfg = run_config(merge({}, base), **overrides)
-    if cfg.algo in GENERATION_ALGOS and args.pop_size is not None:
+    if runs_on(cfg.algo, "generations") and args.pop_size is not None:
         # --pop-size of a population method is its own population size.
         overrides.pop("terl.pop_size", None)
-        overrides.setdefault(f"{section_of(cfg.algo)}.pop_size", args.pop_size)
+        overrides.setdefault(f"{method(cfg.algo).section}.pop_size", args.pop_size)
         cfg = run_config(merge({}, base), **overrides)
     return apply_algo(cfg, schedule_given="schedule" in overrides or "schedule" in base)
 

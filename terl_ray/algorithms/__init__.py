@@ -12,6 +12,10 @@
 - :mod:`.erl_re2`: :class:`~.erl_re2.ERLRe2`, one generation of ERL-Re2; its learner
   (shared encoder, heads, critic, PeVFA) is ``terl_ray.algorithms.erl_re2_learner``.
 
+:mod:`.registry` maps every ``--algo`` name to its loop, config section and class;
+:mod:`.interface` is the protocol every population method implements
+(``PopulationMethod``) and what it may ask of the population (``Ops``).
+
 A method class decides each generation what is evaluated, who trains and for how long,
 which operator makes which member, and returns the generation's record; the generation
 loop :mod:`terl_ray.loops.generations` carries it out through the coordinator's population
@@ -21,30 +25,12 @@ TERL's controller is driven by its own loop, ``terl_ray.loops.coordinator.Coordi
 
 from __future__ import annotations
 
-from typing import Any
-
-METHODS = ("erl", "cemrl", "pderl", "erl-re2")
+from terl_ray.algorithms.registry import METHODS, Method, method
 
 
-def method_class(algo: str) -> Any:
-    """The method class of ``algo`` ('erl', 'cemrl', 'pderl' or 'erl-re2')."""
-    if algo == "erl":
-        from terl_ray.algorithms.erl import ERL
-
-        return ERL
-    if algo == "cemrl":
-        from terl_ray.algorithms.cemrl import CEMRL
-
-        return CEMRL
-    if algo == "pderl":
-        from terl_ray.algorithms.pderl import PDERL
-
-        return PDERL
-    if algo == "erl-re2":
-        from terl_ray.algorithms.erl_re2 import ERLRe2
-
-        return ERLRe2
-    raise KeyError(f"no population method {algo!r}: choose one of {', '.join(METHODS)}")
+def method_class(algo: str) -> type:
+    """The population method class of ``algo`` ('erl', 'cemrl', 'pderl' or 'erl-re2')."""
+    return method(algo).method_class()
 
 
-__all__ = ["METHODS", "method_class"]
+__all__ = ["METHODS", "Method", "method", "method_class"]

@@ -49,15 +49,13 @@ Differences from the authors' code (also in the README):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, cemrl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
 
-Event = dict[str, Any]
 
 #: The individual holding the shared critic.
 CRITIC_HOLDER = 0
@@ -95,7 +93,7 @@ class CEMRL:
 
     # ------------------------------------------------------------------ the generation
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """``sepCEM(mu_init=actor.get_params(), sigma_init)``: mu is the critic holder's
         seeded initial actor, cov = sigma_init everywhere; the other workers drop their
         critics."""
@@ -111,7 +109,7 @@ class CEMRL:
                  "critic_holder": CRITIC_HOLDER, "weights": [float(w) for w in self.weights],
                  "num_params": int(self.mu.size), "learning_starts": int(self.cfg.td3.learning_starts)}]
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``es_grad.py`` (module docstring). Returns its record."""
         s = self.settings
         t0 = ops.t

@@ -42,15 +42,12 @@ Differences from the authors' code (also in the README):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, erl_injection_period, erl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
-
-Event = dict[str, Any]
 
 
 class ERL:
@@ -88,7 +85,7 @@ class ERL:
 
     # ------------------------------------------------------------------ the generation
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """The initial EA actors are the workers' own seeded initial actors (the authors
         build ``pop_size`` fresh ``Actor``s); workers then drop their critics."""
         self.pop = [np.asarray(x, np.float32).copy() for x in ops.get_actors(range(self.k))]
@@ -100,7 +97,7 @@ class ERL:
                  # generations between injections (config.erl_injection_period), once it trains
                  "injection_period": erl_injection_period(self.k, s["num_evals"], s["synch_period"])}]
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``run_erl.py`` ``Agent.train`` (module docstring). Returns its
         ``generation`` record."""
         s = self.settings

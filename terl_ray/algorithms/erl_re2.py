@@ -51,17 +51,14 @@ Differences from the authors' code (also in docs/erl-family.md):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, erl_re2_settings
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import (HeadMutationParams, cut_champion, digest, head_layout, linear_init,
                                            pderl_replace_index, re2_crossover, re2_mutate, ssne_epoch)
-
-Event = dict[str, Any]
 
 
 class ERLRe2:
@@ -107,7 +104,7 @@ class ERLRe2:
     def _mutate(self, a: np.ndarray, rng: np.random.Generator):
         return re2_mutate(a, self.act_dim, self.embed_dim, rng, self.mutation)
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """k fresh heads (``GeneticAgent``'s ``Actor(args)``: nn.Linear's default
         initialisation, drawn here); the EA workers drop their critics and PeVFAs."""
         self.heads = [linear_init(self.embed_dim, self.act_dim, self.rng) for _ in range(self.k)]
@@ -117,7 +114,7 @@ class ERLRe2:
                  "head_size": int(self.heads[0].size),
                  "injection_period": int(self.settings["synch_period"])}]  # generations, once init_steps are taken
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""
         s, k = self.settings, self.k
         t0 = ops.t
@@ -198,7 +195,7 @@ class ERLRe2:
         self.generation += 1
         return rec
 
-    def _cut(self, stop: BudgetReached, ops: Any, mode: str, encoder: np.ndarray, t0: int, before: list[str]) -> Event:
+    def _cut(self, stop: BudgetReached, ops: Ops, mode: str, encoder: np.ndarray, t0: int, before: list[str]) -> Event:
         """The generation the budget stopped during the EA's evaluation (a warm-up
         generation, one RL episode, is never cut): the fitness of every head evaluated in
         full (a short rollout's with its bootstrap), the champion of

@@ -52,16 +52,13 @@ Differences from the authors' code (also in docs/erl-family.md):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, pderl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import (cut_champion, digest, distillation_memory, memory_add, memory_latest,
                                            pderl_epoch_plan, pderl_replace_index)
-
-Event = dict[str, Any]
 
 
 class PDERL:
@@ -95,7 +92,7 @@ class PDERL:
         """k EA workers plus the RL agent."""
         return int(cfg.pderl.pop_size) + 1
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """The initial members are the workers' seeded initial actors with empty memories."""
         self.pop = [np.asarray(x, np.float32).copy() for x in ops.get_actors(range(self.k))]
         obs_dim = self.layout[0][1]
@@ -107,7 +104,7 @@ class PDERL:
                  "learning_starts": int(self.cfg.td3.learning_starts),
                  "injection_period": int(self.settings["synch_period"])}]  # generations, counted from 1
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""
         s, cap, k = self.settings, self.capacity, self.k
         t0 = ops.t

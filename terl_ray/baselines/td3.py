@@ -35,10 +35,11 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from terl_ray.algorithms.registry import method
 from terl_ray.core.config import RunConfig, run_config, to_dict
 
-#: The fields :func:`td3_config` always sets.
-TD3_FIXED: dict[str, Any] = {"algo": "td3", "terl.pop_size": 1, "terl.ratio": 1.0}
+#: The fields :func:`td3_config` always sets (the registry's td3 entry, and the algo).
+TD3_FIXED: dict[str, Any] = {"algo": "td3", **method("td3").fixed}
 
 
 def td3_config(data: dict[str, Any] | RunConfig | None = None, **overrides: Any) -> RunConfig:

@@ -62,10 +62,11 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from terl_ray.algorithms import method_class
+from terl_ray.algorithms.interface import PopulationMethod
+from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.checkpoints import load_npz
-from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
+from terl_ray.core.config import RunConfig, to_dict
 from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env
@@ -77,13 +78,14 @@ TEST_INDIVIDUAL = 0
 
 
 def is_generation_algo(cfg: RunConfig) -> bool:
-    return cfg.algo in GENERATION_ALGOS
+    """``cfg.algo`` runs on the generation loop (the registry's 'generations' methods)."""
+    return runs_on(cfg.algo, "generations")
 
 
 def population_size(cfg: RunConfig) -> int:
     """Individuals (actors under Ray) a run needs: TERL's n, or the method's count."""
     if is_generation_algo(cfg):
-        return int(method_class(cfg.algo).num_individuals(cfg))
+        return int(method(cfg.algo).method_class().num_individuals(cfg))
     return int(cfg.terl.pop_size)
 
 
@@ -232,7 +234,7 @@ class Ops:
 
 
 class GenerationLoop:
-    """Runs a population method (``cfg.algo`` in ``GENERATION_ALGOS``) over a
+    """Runs a population method (a ``generations`` method of :mod:`terl_ray.algorithms.registry`) over a
     :class:`~terl_ray.loops.coordinator.Population` built from :func:`population_config`.
 
     Args:
@@ -250,7 +252,8 @@ class GenerationLoop:
         if population.n != population_size(cfg):
             raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
         spec = check_env(cfg.env)
-        self.method = method_class(cfg.algo)(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
+        cls = method(cfg.algo).method_class()
+        self.method: PopulationMethod = cls(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
         self.ops = Ops(self)
         self.max_episode_steps = spec.max_episode_steps
         self.last_episode_steps: int | None = None  # of the last episode run one at a time

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.core.config import ConfigError, RunConfig, run_config, to_dict
 from terl_ray.core.envs import check_env
 from terl_ray.core.outputs import default_out
@@ -49,18 +50,16 @@ def apply_algo(cfg: RunConfig, schedule_given: bool) -> RunConfig:
         cfg: the validated config.
         schedule_given: whether the user chose the schedule (else td3 runs sequential).
     """
-    if cfg.algo == "td3":
-        # The TD3 baseline is one individual that always trains: n = 1, and ratio 1.0 keeps
-        # it in stage 1 (no stage switch in its log), as the Tune grids do. With one
-        # individual there is nothing to overlap: the schedule is sequential (a test runs
-        # right after the episode that crossed its point) unless one is asked for.
-        fixed = {"terl.pop_size": 1, "terl.ratio": 1.0}
-        if not schedule_given:
-            fixed["schedule"] = "sequential"
-        cfg = run_config(to_dict(cfg), **fixed)
-    elif cfg.algo in ("ppo", "sac"):
+    m = method(cfg.algo)
+    if not m.on_cli:
         raise ConfigError(f"algo = {cfg.algo!r} runs through Ray Tune (RLlib): use "
                           "python -m terl_ray.tune tune_configs/baselines_smoke.yaml")
+    # What the method fixes (the TD3 baseline: n = 1, ratio 1.0, sequential unless asked).
+    fixed = dict(m.fixed)
+    if m.sequential_unless_given and not schedule_given:
+        fixed["schedule"] = "sequential"
+    if fixed:
+        cfg = run_config(to_dict(cfg), **fixed)
     return cfg
 
 
@@ -157,7 +156,7 @@ def prepare_new(cfg: RunConfig, out: Path | None) -> Prepared:
 def check_precision(cfg: RunConfig) -> None:
     """``td3.precision`` as this machine would run it: 'bf16' on a CPU without AMX is
     refused here, before Ray starts (the learner checks again where it runs)."""
-    if cfg.algo in ("ppo", "sac") or cfg.td3.precision == "float32":
+    if runs_on(cfg.algo, "rllib") or cfg.td3.precision == "float32":
         return
     from terl_ray.core.td3 import resolve_device, resolve_precision
 

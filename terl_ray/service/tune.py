@@ -34,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from terl_ray.algorithms.registry import runs_on
 from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
 from terl_ray.service.experiment import Experiment, load_experiment, trial_name
 from terl_ray.service.trials import restore_trial, trial_bundles, trial_reporter
@@ -186,7 +187,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
     default_cpi = float(exp.tune.get("cpus_per_individual", 1.0))
     trials = []
     for c in exp.trials:
-        if c.algo in ("ppo", "sac"):
+        if runs_on(c.algo, "rllib"):
             trials.append(c)
             continue
         if c.resources.cpus_per_individual is None:
@@ -237,18 +238,14 @@ def trial_trainable(config: dict) -> None:
     """The Tune function trainable of every grid, chosen per trial by ``config["run"]["algo"]``:
     terl/td3/erl/cemrl/pderl/erl-re2 trials run :func:`terl_trainable`, ppo/sac trials the RLlib baseline
     (:func:`rllib_trainable`). So one grid may mix them."""
-    from terl_ray.core.config import RLLIB_ALGOS
-
-    if config["run"].get("algo") in RLLIB_ALGOS:
+    if runs_on(config["run"].get("algo"), "rllib"):
         return rllib_trainable(config)
     return terl_trainable(config)
 
 
 def trial_resources(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]:
     """Placement-group bundles of one trial, chosen per trial like :func:`trial_trainable`."""
-    from terl_ray.core.config import RLLIB_ALGOS
-
-    if run.get("algo") in RLLIB_ALGOS:
+    if runs_on(run.get("algo"), "rllib"):
         from terl_ray.baselines.rllib import rllib_bundles
 
         return rllib_bundles(run)
