@@ -1,26 +1,25 @@
-"""The methods as plain Python (no Ray): TERL, ERL, CEM-RL, PDERL and ERL-Re2.
+"""The methods as plain Python (no Ray), one package each, beside its paper.
 
 - :mod:`.terl`: TERL, Algorithm 1's two-stage controller and PSO;
-- :mod:`.operators`: the evolutionary operators as pure functions on flat weight vectors
-  (ERL's SSNE selection, crossover, mutation and epoch; CEM-RL's sepCEM sample and refit);
-- :mod:`.erl`: :class:`~.erl.ERL`, one generation of ERL (TD3 variant);
-- :mod:`.cemrl`: :class:`~.cemrl.CEMRL`, one generation of CEM-RL (TD3);
-- :mod:`.cemrl_learner`: CEM-RL's gradient phase on the shared critic (runs inside the
-  individual that holds the critic; torch, through ``terl_ray.core.td3``);
-- :mod:`.pderl`: :class:`~.pderl.PDERL`, one generation of PDERL (TD3 variant), with its
-  gradient-based operators in :mod:`.pderl_operators` (torch; run on the members' workers);
-- :mod:`.erl_re2`: :class:`~.erl_re2.ERLRe2`, one generation of ERL-Re2; its learner
-  (shared encoder, heads, critic, PeVFA) is ``terl_ray.algorithms.erl_re2_learner``.
-
-:mod:`.registry` maps every ``--algo`` name to its loop, config section and class;
-:mod:`.interface` is the protocol every population method implements
-(``PopulationMethod``) and what it may ask of the population (``Ops``).
+- :mod:`.erl`: ERL (TD3 variant), :class:`~.erl.ERL`;
+- :mod:`.cemrl`: CEM-RL: the method, sepCEM (:mod:`.cemrl.operators`) and the gradient
+  phase on the shared critic (:mod:`.cemrl.learner`, torch);
+- :mod:`.pderl`: PDERL (TD3 variant): the method, its genetic memory and epoch plan
+  (:mod:`.pderl.plan`) and its gradient-based operators (:mod:`.pderl.operators`, torch);
+- :mod:`.erl_re2`: ERL-Re2: the method, its head operators (:mod:`.erl_re2.operators`) and
+  its learner (:mod:`.erl_re2.learner`: shared encoder, heads, critic, PeVFA; torch);
+- :mod:`.operators`: the ERL family's shared operators on flat weight vectors (layouts,
+  ranking, selection, ERL's crossover, mutation and SSNE epoch);
+- :mod:`.registry`: every ``--algo`` name and what runs it; :mod:`.interface`: the
+  protocol every population method implements (``PopulationMethod``) and what it may ask
+  of the population (``Ops``).
 
 A method class decides each generation what is evaluated, who trains and for how long,
 which operator makes which member, and returns the generation's record; the generation
-loop :mod:`terl_ray.loops.generations` carries it out through the coordinator's population
-interface (in-process or on Ray), counts steps, tests, checkpoints and logs.
-TERL's controller is driven by its own loop, ``terl_ray.loops.coordinator.Coordinator``.
+loop :mod:`terl_ray.loops.generations` carries it out through the population interface
+(in-process or on Ray), counts steps, tests, checkpoints and logs. TERL's controller is
+driven by its own loop, ``terl_ray.loops.coordinator.Coordinator``. Nothing here imports
+the loops (the import contracts in pyproject.toml).
 """
 
 from __future__ import annotations

@@ -1,4 +1,10 @@
-"""Evolutionary operators of ERL, CEM-RL, PDERL and ERL-Re2 as pure functions on flat weight vectors.
+"""The ERL family's shared evolutionary operators as pure functions on flat weight vectors:
+actor layouts, digests, ERL's ranking, selection, crossover, mutation and SSNE epoch (ERL's
+own, and the epoch ERL-Re2 and PDERL's plan build on). Each method's own operators live in
+its package: CEM-RL's sepCEM in :mod:`terl_ray.algorithms.cemrl.operators`, PDERL's genetic
+memory and epoch plan in :mod:`terl_ray.algorithms.pderl.plan` (its torch operators in
+:mod:`terl_ray.algorithms.pderl.operators`), ERL-Re2's head operators in
+:mod:`terl_ray.algorithms.erl_re2.operators`.
 
 No Ray, no torch: every function takes numpy arrays and a ``numpy.random.Generator`` and
 returns new arrays (inputs are never written to), so each rule can be tested on its own
@@ -21,7 +27,8 @@ Sources (read, not copied):
   (``sort_groups_by_fitness``, ``clone``), ``core/replay_memory.py`` ``ReplayMemory`` (the
   genetic memory: ``add``, ``get_latest``, ``add_latest_from``, ``shuffle``). Its two
   gradient-based operators need torch and live in
-  :mod:`terl_ray.algorithms.pderl_operators`; the plan of the epoch is here.
+  :mod:`terl_ray.algorithms.pderl.operators`; the plan of the epoch is
+  :mod:`terl_ray.algorithms.pderl.plan`.
 - ERL-Re2: ``yeshenpy/ERL-Re2``, ``core/mod_neuro_evo.py`` ``SSNE.crossover_inplace`` and
   ``SSNE.mutate_inplace`` on linear policy heads (its epoch is ERL's).
 
@@ -68,7 +75,7 @@ def run_actor_layout(cfg: Any, obs_dim: int, act_dim: int) -> list[tuple[int, ..
     return actor_layout(obs_dim, act_dim, cfg.td3.hidden_sizes)
 
 
-def _views(x: np.ndarray, layout: Layout) -> list[np.ndarray]:
+def layer_views(x: np.ndarray, layout: Layout) -> list[np.ndarray]:
     """Views of the flat vector ``x`` shaped like the layout (writes go into ``x``)."""
     out, i = [], 0
     for shape in layout:
@@ -174,7 +181,7 @@ def erl_crossover(x1: np.ndarray, x2: np.ndarray, layout: Layout,
     """
     c1 = np.array(x1, np.float32, copy=True)
     c2 = np.array(x2, np.float32, copy=True)
-    for w1, w2 in zip(_views(c1, layout), _views(c2, layout)):
+    for w1, w2 in zip(layer_views(c1, layout), layer_views(c2, layout)):
         if w1.ndim not in (1, 2):
             continue
         rows = w1.shape[0]
@@ -221,7 +228,7 @@ def erl_mutate(x: np.ndarray, layout: Layout, rng: np.random.Generator,
       then ``w = clip(w, -clamp, clamp)``.
     """
     y = np.array(x, np.float32, copy=True)
-    views = _views(y, layout)
+    views = layer_views(y, layout)
     probs = rng.uniform(0.0, 1.0, len(views)) * 2.0
     reset_below = p.super_prob + p.reset_prob
     made = 0
@@ -354,325 +361,18 @@ def ssne_epoch(pop: Sequence[np.ndarray], fitness: Sequence[float], layout: Layo
     return new, rec
 
 
-# --------------------------------------------------------------------------- CEM-RL: sepCEM
-
-
-def cem_weights(parents: int) -> np.ndarray:
-    """``sepCEM.__init__``: log-rank weights ``w_i = log((parents + 1) / i)``, i = 1..parents,
-    normalised to sum to 1 (best first)."""
-    w = np.log((parents + 1) / np.arange(1, parents + 1, dtype=np.float64))
-    return w / w.sum()
-
-
-def sepcem_initial_elite(num_params: int, sigma_init: float, rng: np.random.Generator) -> np.ndarray:
-    """``sepCEM.__init__``: ``elite = sqrt(sigma_init) * U(0, 1)^d``, the member that replaces
-    the last sample of the first generation when elitism is on (as the code has it)."""
-    return math.sqrt(sigma_init) * rng.random(num_params)
-
-
-def sepcem_sample(mu: np.ndarray, cov: np.ndarray, pop_size: int, rng: np.random.Generator,
-                  antithetic: bool, elite: np.ndarray | None = None) -> np.ndarray:
-    """``sepCEM.ask``: ``pop_size`` samples ``mu + eps * sqrt(cov)``, eps ~ N(0, I).
-
-    Antithetic (and ``pop_size`` even): the first half draws eps, the second half is -eps,
-    so sample i and sample i + pop_size / 2 sum to 2 mu. With ``elite`` (elitism), the last
-    sample is replaced by it. Returns an array (pop_size, d), float64.
-    """
-    d = mu.shape[0]
-    if antithetic and not pop_size % 2:
-        half = rng.standard_normal((pop_size // 2, d))
-        eps = np.concatenate([half, -half])
-    else:
-        eps = rng.standard_normal((pop_size, d))
-    inds = mu[None, :] + eps * np.sqrt(cov)[None, :]
-    if elite is not None:
-        inds[-1] = elite
-    return inds
-
-
-@dataclass
-class CEMRefit:
-    """The result of :func:`sepcem_refit`."""
-
-    mu: np.ndarray
-    cov: np.ndarray
-    damp: float
-    order: list[int]  # member indices from the best fitness to the worst
-    parents: list[int]  # order[:parents]
-
-
-def sepcem_refit(solutions: np.ndarray, fitness: Sequence[float], mu: np.ndarray, damp: float,
-                 damp_limit: float, damp_tau: float, parents: int) -> CEMRefit:
-    """``sepCEM.tell``: refit mean and diagonal variance on the best ``parents`` members.
-
-    - ``damp' = damp_tau * damp + (1 - damp_tau) * damp_limit`` (updated first, then used);
-    - ``order = argsort(-fitness)``; ``mu' = sum_i w_i x_(i)`` over the parents;
-    - ``z_(i) = x_(i) - mu`` (the *old* mean); ``cov' = (1 / parents) sum_i w_i z_(i)^2 + damp'``.
-
-    The ``1 / parents`` factor is in the code (the weights already sum to 1), so is kept.
-    Ties in fitness keep index order (a stable sort; the code's ``np.argsort`` default is
-    not guaranteed stable).
-    """
-    x = np.asarray(solutions, np.float64)
-    scores = -np.asarray(fitness, np.float64)
-    order = [int(i) for i in np.argsort(scores, kind="stable")]
-    top = order[:parents]
-    w = cem_weights(parents)
-    damp = damp * damp_tau + (1.0 - damp_tau) * damp_limit
-    new_mu = w @ x[top]
-    z = x[top] - mu[None, :]
-    cov = 1.0 / parents * (w @ (z * z)) + damp
-    return CEMRefit(mu=new_mu, cov=cov, damp=float(damp), order=order, parents=top)
-
-
-# --------------------------------------------------------------------------- PDERL: genetic memory
-
-
-def memory_add(memory: np.ndarray, rows: np.ndarray, capacity: int) -> np.ndarray:
-    """``ReplayMemory.add`` of every row of ``rows`` in order, on a memory kept oldest first:
-    the result holds the last ``capacity`` rows of ``memory`` followed by ``rows``.
-
-    The authors' ``ReplayMemory`` is a ring (``position`` wraps); read oldest first, as its
-    ``get_latest`` reads it, it is exactly this array.
-    """
-    rows = np.asarray(rows, np.float32)
-    out = np.concatenate([memory, rows]) if len(memory) else rows
-    return np.array(out[-capacity:], np.float32, copy=True) if len(out) > capacity else np.array(out, np.float32)
-
-
-def memory_latest(memory: np.ndarray, n: int) -> np.ndarray:
-    """``ReplayMemory.get_latest(n)``: the ``n`` most recent rows, oldest first (all of them
-    when the memory holds fewer)."""
-    return memory[len(memory) - min(int(n), len(memory)):]
-
-
-def distillation_memory(first: np.ndarray, second: np.ndarray, capacity: int,
-                        rng: np.random.Generator) -> np.ndarray:
-    """``SSNE.distilation_crossover``'s new buffer: the latest ``capacity // 2`` rows of the
-    first parent's memory, then the latest ``capacity // 2`` of the second's
-    (``add_latest_from``), shuffled (``buffer.shuffle``: ``random.shuffle`` of the list, the
-    ring position left where it was, so the shuffled order is the memory's new age order)."""
-    half = int(capacity) // 2
-    empty = np.zeros((0,) + first.shape[1:], np.float32)
-    mem = memory_add(memory_add(empty, memory_latest(first, half), capacity), memory_latest(second, half), capacity)
-    return mem[rng.permutation(len(mem))]
-
-
-# --------------------------------------------------------------------------- PDERL: one epoch (the plan)
-
-
-def fitness_groups(genomes: Sequence[int], fitness: Sequence[float]) -> list[tuple[int, int, float]]:
-    """``SSNE.sort_groups_by_fitness``: every pair (genomes[i], genomes[j]), i < j, as
-    (fitter, other, sum of their fitnesses) (``fitness[first] < fitness[second]`` puts the
-    second first), sorted by the sum, highest first (a stable sort, as Python's)."""
-    groups = []
-    for i, first in enumerate(genomes):
-        for second in genomes[i + 1:]:
-            if fitness[first] < fitness[second]:
-                groups.append((int(second), int(first), float(fitness[first] + fitness[second])))
-            else:
-                groups.append((int(first), int(second), float(fitness[first] + fitness[second])))
-    return sorted(groups, key=lambda g: g[2], reverse=True)
-
-
-@dataclass
-class PDERLEpoch:
-    """What :func:`pderl_epoch_plan` decided, in the order the code does it."""
-
-    rank: list[int]
-    elites: list[int]
-    draws: list[list[int]]
-    selected: list[int]
-    unselected: list[int]
-    new_elites: list[int]
-    clones: list[list[int]]  # [master, replacee]: weights and genetic memory copied
-    groups: list[list[float]]  # [first, second, sum]: sort_groups_by_fitness
-    distillations: list[list[int]]  # [slot, better parent (imitated), other parent (the child's start)]
-    mutated: list[int]
-    op: list[str] = field(default_factory=list)
-    parents: list[list[int]] = field(default_factory=list)
-
-
-def pderl_epoch_plan(fitness: Sequence[float], rng: np.random.Generator, elite_fraction: float,
-                     tournament_size: int = 3, mutation_prob: float = 0.9) -> PDERLEpoch:
-    """``SSNE.epoch`` of ``crisbodnar/pderl`` (``core/mod_neuro_evo.py``) run with ``-distil``
-    (``distil_type`` 'fitness') and ``-proximal_mut``, as indices: who is copied where, which
-    slot receives which distillation child, who is mutated. The weights and memories are
-    the caller's (:class:`~terl_ray.algorithms.pderl.PDERL`).
-
-    1. rank, elites, tournaments and the shuffled unselected, as ERL's epoch
-       (:func:`rank_descending`, :func:`tournament_selection`);
-    2. each elite, best first, is copied (actor *and* genetic memory) into the next
-       unselected slot, or the next selected one when none is left: the new elites;
-    3. the pairs of ``new_elites + selected`` are sorted by their summed fitness
-       (:func:`fitness_groups`); unselected slot i receives the distillation child of pair
-       ``i mod len(pairs)``: the child starts from the less fit parent and imitates the
-       parent the critic prefers (the fitter parent is passed first, as the code does);
-    4. with ``crossover_prob`` 0 (the authors' value, the only one offered) no selected
-       member is distilled;
-    5. every slot but the new elites is proximally mutated with ``mutation_prob``.
-
-    Fitnesses are looked up by slot, as in the code: a new elite's slot keeps the fitness of
-    the member it replaced (``fitness_evals[slot]``), not the elite's.
-    """
-    n = len(fitness)
-    ne = num_elites(n, elite_fraction)
-    rank = rank_descending(fitness)
-    elites = rank[:ne]
-    offsprings, draws = tournament_selection(rank, n - ne, tournament_size, rng)
-    unselects = [i for i in range(n) if i not in offsprings and i not in elites]
-    rng.shuffle(unselects)
-    unselects = [int(i) for i in unselects]
-    plan = PDERLEpoch(rank=list(rank), elites=list(elites), draws=draws, selected=list(offsprings),
-                      unselected=list(unselects), new_elites=[], clones=[], groups=[], distillations=[], mutated=[])
-    op = ["kept"] * n
-    parents = [[i] for i in range(n)]
-    for e in elites:
-        replacee = unselects.pop(0) if unselects else offsprings.pop(0)
-        plan.new_elites.append(replacee)
-        plan.clones.append([e, replacee])
-        op[replacee], parents[replacee] = "elite", [e]
-    groups = fitness_groups(plan.new_elites + offsprings, fitness)
-    plan.groups = [[a, b, s] for a, b, s in groups]
-    for i, slot in enumerate(unselects):
-        first, second, _ = groups[i % len(groups)]
-        if fitness[first] < fitness[second]:
-            first, second = second, first
-        plan.distillations.append([slot, first, second])
-        op[slot], parents[slot] = "distillation", [first, second]
-    for i in range(n):
-        if i not in plan.new_elites and rng.random() < mutation_prob:
-            plan.mutated.append(i)
-    for i in range(n):
-        if op[i] == "kept" and i in offsprings:
-            op[i] = "selected"
-    plan.op, plan.parents = op, parents
-    return plan
-
-
-def pderl_replace_index(fitness: Sequence[float], new_elite: int) -> int:
-    """``Agent.train``'s injection slot: the worst member of the evaluation
-    (``np.argmin``: the first of equal minima), or the next slot when that is where the
-    best actor's copy went (``new_elitists[0]``)."""
-    worst = int(np.argmin(np.asarray(fitness, np.float64)))
-    return (worst + 1) % len(fitness) if worst == new_elite else worst
-
-
-# --------------------------------------------------------------------------- ERL-Re2: operators on linear heads
-
-
-def head_layout(embed_dim: int, act_dim: int) -> list[tuple[int, ...]]:
-    """A linear policy head ``w_out``: weight (act, embed) then bias (act), flat in that order."""
-    return [(int(act_dim), int(embed_dim)), (int(act_dim),)]
-
-
-def re2_crossover(h1: np.ndarray, h2: np.ndarray, act_dim: int, embed_dim: int,
-                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``SSNE.crossover_inplace`` of ``yeshenpy/ERL-Re2`` on copies of two heads.
-
-    ``pcg32bounded(2 * act)`` row copies; each picks a receiver (child 1 with probability
-    0.5) and a uniform row k, and copies the other child's weight row k *together with its
-    bias element k* (the code keeps the bias beside its row). Biases get no copies of their
-    own (unlike ERL's operator).
-    """
-    c1, c2 = np.array(h1, np.float32, copy=True), np.array(h2, np.float32, copy=True)
-    (w1, b1), (w2, b2) = _views(c1, head_layout(embed_dim, act_dim)), _views(c2, head_layout(embed_dim, act_dim))
-    for _ in range(int(rng.integers(2 * act_dim))):
-        to_first = rng.random() < 0.5
-        k = int(rng.integers(act_dim))
-        if to_first:
-            w1[k], b1[k] = w2[k], b2[k]
-        else:
-            w2[k], b2[k] = w1[k], b1[k]
-    return c1, c2
-
-
-@dataclass(frozen=True)
-class HeadMutationParams:
-    """``SSNE.mutate_inplace`` of ERL-Re2 (``core/mod_neuro_evo.py``) with ``run.sh``'s flags."""
-
-    strength: float = 0.1
-    """``mut_strength`` (hard-coded): a normal mutation adds N(0, (strength * w)^2)."""
-    frac: float = 0.7
-    """``-frac`` (run.sh 0.7): each mutated row changes int(frac * embed) of its weights."""
-    super_strength: float = 10.0
-    """``super_mut_strength`` (hard-coded)."""
-    prob_reset_and_sup: float = 0.05
-    """``-prob_reset_and_sup`` (run.sh 0.05): probability of a super mutation of the row, and
-    again of a reset of the row's chosen weights to N(0, 1)."""
-    clamp: float = 1_000_000.0
-    """Each row is clipped to [-clamp, clamp] (``np.clip(W[index, :], -1000000, 1000000)``)."""
-
-
-def re2_mutate(h: np.ndarray, act_dim: int, embed_dim: int, rng: np.random.Generator,
-               p: HeadMutationParams = HeadMutationParams()) -> tuple[np.ndarray, int]:
-    """ERL-Re2's ``SSNE.mutate_inplace`` on a copy of one head; returns (mutant, weights changed).
-
-    ``ssne_prob = 2 U(0, 1)`` per tensor; the weight matrix (the only 2-D tensor; the bias
-    is never mutated) is mutated with probability ``ssne_prob``. Then *every row* draws
-    ``int(frac * embed)`` distinct columns (``random.sample``) and one u ~ U(0, 1) for the
-    whole row: u < p: super mutation ``w += N(0, (super_strength w)^2)``; u < 2p: reset
-    ``w = N(0, 1)``; else ``w += N(0, (strength w)^2)``; then the row is clipped.
-    """
-    y = np.array(h, np.float32, copy=True)
-    w, _ = _views(y, head_layout(embed_dim, act_dim))
-    probs = rng.uniform(0.0, 1.0, 2) * 2.0
-    if not rng.random() < probs[0]:
-        return y, 0
-    m = int(embed_dim * p.frac)
-    made = 0
-    for row in range(act_dim):
-        cols = rng.choice(embed_dim, size=m, replace=False)
-        u = rng.random()
-        z = rng.standard_normal(m)
-        v = w[row, cols].astype(np.float64)
-        if u < p.prob_reset_and_sup:
-            v = v + z * p.super_strength * v
-        elif u < 2 * p.prob_reset_and_sup:
-            v = z
-        else:
-            v = v + z * p.strength * v
-        w[row, cols] = v
-        w[row] = np.clip(w[row], -p.clamp, p.clamp)
-        made += m
-    return y, made
-
-
-def linear_init(embed_dim: int, act_dim: int, rng: np.random.Generator) -> np.ndarray:
-    """A fresh head as ``nn.Linear(embed, act)``'s default initialisation draws it: weight and
-    bias uniform on +-1/sqrt(embed) (an EA member's ``Actor(args)``, ``init=False``)."""
-    bound = 1.0 / math.sqrt(embed_dim)
-    return rng.uniform(-bound, bound, embed_dim * act_dim + act_dim).astype(np.float32)
-
-
 __all__ = [
-    "CEMRefit",
     "EpochRecord",
-    "HeadMutationParams",
     "MutationParams",
-    "PDERLEpoch",
     "actor_layout",
-    "run_actor_layout",
-    "cem_weights",
     "cut_champion",
     "digest",
-    "distillation_memory",
     "erl_crossover",
     "erl_mutate",
-    "fitness_groups",
-    "head_layout",
-    "linear_init",
-    "memory_add",
-    "memory_latest",
+    "layer_views",
     "num_elites",
-    "pderl_epoch_plan",
-    "pderl_replace_index",
     "rank_descending",
-    "re2_crossover",
-    "re2_mutate",
-    "sepcem_initial_elite",
-    "sepcem_refit",
-    "sepcem_sample",
+    "run_actor_layout",
     "ssne_epoch",
     "tournament_selection",
 ]

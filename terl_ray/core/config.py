@@ -417,7 +417,7 @@ class ERLRe2Config:
     rates (1e-3 everywhere), the gradient clipping (10) and TD3's constants;
     ``core/mod_neuro_evo.py`` for the head mutation's constants; ``core/agent.py`` for the
     RL agent's exploration noise and the 5,000-transition training threshold. The learner
-    is :class:`terl_ray.algorithms.erl_re2_learner.ERLRe2Learner`, not TERL's TD3 (``td3.*`` other
+    is :class:`terl_ray.algorithms.erl_re2.learner.ERLRe2Learner`, not TERL's TD3 (``td3.*`` other
     than ``learning_starts``, ``buffer_capacity``, ``sample_chunk``, ``device`` and
     ``torch_threads`` does not apply).
     """

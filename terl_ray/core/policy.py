@@ -11,7 +11,7 @@ The deployed actor is what a method's tests run: TERL's (and TD3's) tested indiv
 ERL's and PDERL's champion, CEM-RL's mean actor, and ERL-Re2's better of its champion and
 its RL agent in the last test (its champion between tests). Every method's actor is the
 TD3 MLP (``arch`` "mlp") except ERL-Re2's, the shared encoder plus a linear head
-(``arch`` "encoder_head", :mod:`terl_ray.algorithms.erl_re2_learner`), and ERL's / PDERL's with
+(``arch`` "encoder_head", :mod:`terl_ray.algorithms.erl_re2.learner`), and ERL's / PDERL's with
 ``actor: authors``, the authors' 128-128 LayerNorm tanh actor (``arch`` "authors",
 :mod:`terl_ray.core.erl_actor`).
 

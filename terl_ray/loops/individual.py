@@ -80,7 +80,7 @@ class Individual:
         self.test_env = make_env(cfg.env, seeds["test_env"])
         self.rng = np.random.default_rng(seeds["rng"])
         if cfg.algo == "erl-re2":  # the shared encoder, heads, critic and PeVFA of ERL-Re2
-            from terl_ray.algorithms.erl_re2_learner import ERLRe2Learner
+            from terl_ray.algorithms.erl_re2.learner import ERLRe2Learner
 
             self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
                                          cfg.td3.device, seeds["net"])
@@ -271,9 +271,9 @@ class Individual:
     def pderl_targets(self, jobs: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
         """PDERL's imitation targets on the RL agent, which holds the critic: for each
         (better parent, other parent, states), each state's normalised action of the parent
-        whose action Q1 values higher (:func:`~terl_ray.algorithms.pderl_operators.choose_targets`)."""
+        whose action Q1 values higher (:func:`~terl_ray.algorithms.pderl.operators.choose_targets`)."""
         from terl_ray.algorithms.operators import run_actor_layout
-        from terl_ray.algorithms.pderl_operators import choose_targets
+        from terl_ray.algorithms.pderl.operators import choose_targets
 
         lrn = self.learner
         if lrn.critic is None:
@@ -300,10 +300,10 @@ class Individual:
         """One slot of PDERL's epoch on this worker: the distillation (when ``job`` has
         ``targets``: ``x`` is the less fit parent, ``states`` the child's memory), then the
         proximal mutation (when it has ``mutation_states``), with numpy draws seeded by
-        ``job["seed"]`` (:mod:`terl_ray.algorithms.pderl_operators`). Returns ``{"x": the
+        ``job["seed"]`` (:mod:`terl_ray.algorithms.pderl.operators`). Returns ``{"x": the
         new actor, "stats": what each operator did}``."""
         from terl_ray.algorithms.operators import run_actor_layout
-        from terl_ray.algorithms.pderl_operators import distill, proximal_mutation
+        from terl_ray.algorithms.pderl.operators import distill, proximal_mutation
 
         layout, arch = run_actor_layout(self.cfg, self.spec.obs_dim, self.spec.act_dim), actor_arch(self.cfg)
         rng = np.random.default_rng(int(job["seed"]))
@@ -361,13 +361,13 @@ class Individual:
     def train_shared_critic(self, members: list[np.ndarray], critic_steps: int, actor_steps: int) -> list[np.ndarray]:
         """CEM-RL's gradient phase on this individual, the holder of the shared critic: for
         each member in order, ``critic_steps`` critic updates then ``actor_steps`` actor
-        updates from a fresh Adam (``terl_ray.algorithms.cemrl_learner``). Returns the
+        updates from a fresh Adam (``terl_ray.algorithms.cemrl.learner``). Returns the
         trained members.
 
         Raises:
             NonFiniteError: a trained member or the critic is not finite.
         """
-        from terl_ray.algorithms.cemrl_learner import train_members
+        from terl_ray.algorithms.cemrl.learner import train_members
 
         for x in members:
             self._check_finite("actor weights received", x)

@@ -1,5 +1,5 @@
 """A plain float64 reading of ERL-Re2's update (``yeshenpy/ERL-Re2`` ``core/ddpg.py``
-``TD3.train``, one loop iteration), to check :class:`terl_ray.algorithms.erl_re2_learner.ERLRe2Learner`.
+``TD3.train``, one loop iteration), to check :class:`terl_ray.algorithms.erl_re2.learner.ERLRe2Learner`.
 
 Written from the authors' code, not from the learner: layers as ``x @ W.T + b``, their
 LayerNorm (unbiased std, eps added to the std), leaky ReLU, autograd for the gradients of

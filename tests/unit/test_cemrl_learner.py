@@ -1,4 +1,4 @@
-"""CEM-RL's gradient phase (terl_ray.algorithms.cemrl_learner) against a plain autograd
+"""CEM-RL's gradient phase (terl_ray.algorithms.cemrl.learner) against a plain autograd
 implementation of es_grad.py's CriticTD3.update and Actor.update on one batch."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from terl_ray.algorithms.cemrl_learner import train_members
+from terl_ray.algorithms.cemrl.learner import train_members
 from terl_ray.core.config import TD3Config
 from terl_ray.core.td3 import TD3Learner
 

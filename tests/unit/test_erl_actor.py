@@ -112,7 +112,7 @@ def test_learner_keeps_td3s_critic_and_trains_the_authors_actor():
 
 def test_the_flat_vector_operators_on_the_authors_actor():
     from terl_ray.algorithms.operators import MutationParams, erl_crossover, erl_mutate, ssne_epoch
-    from terl_ray.algorithms.pderl_operators import distill, proximal_mutation
+    from terl_ray.algorithms.pderl.operators import distill, proximal_mutation
 
     layout = authors_layout(OBS, ACT)
     g = np.random.default_rng(1)

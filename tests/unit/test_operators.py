@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from terl_ray.algorithms.operators import (MutationParams, actor_layout, cem_weights, digest, erl_crossover,
-                                           erl_mutate, num_elites, rank_descending, sepcem_refit, sepcem_sample,
-                                           ssne_epoch, tournament_selection)
+from terl_ray.algorithms.operators import (MutationParams, actor_layout, digest, erl_crossover, erl_mutate,
+                                           num_elites, rank_descending, ssne_epoch, tournament_selection)
+from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_refit, sepcem_sample
 from terl_ray.core.config import TD3Config
 from terl_ray.core.td3 import TD3Learner
 

@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-from terl_ray.algorithms.operators import (HeadMutationParams, distillation_memory, fitness_groups, head_layout,
-                                           linear_init, memory_add, memory_latest, pderl_epoch_plan,
-                                           pderl_replace_index, re2_crossover, re2_mutate)
-from terl_ray.algorithms.pderl_operators import (distill, distillation_targets, imitation_loss, output_sensitivity,
+from terl_ray.algorithms.erl_re2.operators import (HeadMutationParams, head_layout, linear_init, re2_crossover,
+                                                   re2_mutate)
+from terl_ray.algorithms.pderl.plan import (distillation_memory, fitness_groups, memory_add, memory_latest,
+                                            pderl_epoch_plan, pderl_replace_index)
+from terl_ray.algorithms.pderl.operators import (distill, distillation_targets, imitation_loss, output_sensitivity,
                                                  proximal_mutation)
 
 

@@ -14,7 +14,7 @@ generation:
    samples are trained against the one shared TD3 critic: per member, ``actor_steps //
    n_grad`` critic steps then ``actor_steps`` actor steps from a fresh Adam, where
    ``actor_steps`` is the previous generation's environment steps
-   (:mod:`~terl_ray.algorithms.cemrl_learner`); the trained weights replace the samples;
+   (:mod:`~terl_ray.algorithms.cemrl.learner`); the trained weights replace the samples;
 3. every member plays ``n_episodes`` noise-free episodes into the shared buffer; its
    fitness is their mean return;
 4. ``sepCEM.tell`` refits ``mu`` and ``cov`` on the ``parents`` best members with log-rank
@@ -54,7 +54,8 @@ import numpy as np
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, cemrl_settings
 from terl_ray.core.errors import BudgetReached
-from terl_ray.algorithms.operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
+from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_initial_elite, sepcem_refit, sepcem_sample
+from terl_ray.algorithms.operators import digest
 
 
 #: The individual holding the shared critic.

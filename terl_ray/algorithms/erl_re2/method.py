@@ -21,7 +21,7 @@ one generation:
    ``init_steps``, then its policy with Gaussian noise ``rl_sigma``;
 4. once it has taken ``init_steps`` steps and the buffer holds ``train_min_buffer`` (5,000)
    transitions, one ``TD3.train`` call of as many updates as the generation took steps
-   (:class:`~terl_ray.algorithms.erl_re2_learner.ERLRe2Learner`), the epoch's heads fixed in it;
+   (:class:`~terl_ray.algorithms.erl_re2.learner.ERLRe2Learner`), the epoch's heads fixed in it;
 5. then, every ``synch_period`` generations (counted from 1), its head replaces the worst
    member of step 1 (the next slot if that is where the best head's copy went).
 
@@ -57,8 +57,10 @@ from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, erl_re2_settings
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BudgetReached
-from terl_ray.algorithms.operators import (HeadMutationParams, cut_champion, digest, head_layout, linear_init,
-                                           pderl_replace_index, re2_crossover, re2_mutate, ssne_epoch)
+from terl_ray.algorithms.erl_re2.operators import (HeadMutationParams, head_layout, linear_init, re2_crossover,
+                                                   re2_mutate)
+from terl_ray.algorithms.operators import cut_champion, digest, ssne_epoch
+from terl_ray.algorithms.pderl.plan import pderl_replace_index
 
 
 class ERLRe2:

@@ -15,11 +15,11 @@ says, ``run_pderl.py -distil -proximal_mut``), one generation:
    ``new elites + selected``, the pairs taken by summed fitness: the child starts from the
    less fit parent, gets the latest 4,000 transitions of each parent (shuffled) as its
    memory, and for 12 epochs imitates, on those states, whichever parent's action the RL
-   critic values higher (:func:`~terl_ray.algorithms.pderl_operators.distill`); then every
+   critic values higher (:func:`~terl_ray.algorithms.pderl.operators.distill`); then every
    slot but the new elites is *proximally mutated* with probability 0.9: Gaussian noise of
    std ``mut_mag`` on every weight-matrix entry, divided by the sensitivity of the actions
    to it on 256 states of the member's memory
-   (:func:`~terl_ray.algorithms.pderl_operators.proximal_mutation`);
+   (:func:`~terl_ray.algorithms.pderl.operators.proximal_mutation`);
 3. the RL agent plays one noisy episode into the buffer and its own genetic memory;
 4. once the buffer holds more than the learning threshold, the RL agent makes one TD3
    update per environment step of the generation (``frac_frames_train = 1.0``);
@@ -57,8 +57,9 @@ import numpy as np
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, pderl_settings
 from terl_ray.core.errors import BudgetReached
-from terl_ray.algorithms.operators import (cut_champion, digest, distillation_memory, memory_add, memory_latest,
-                                           pderl_epoch_plan, pderl_replace_index)
+from terl_ray.algorithms.operators import cut_champion, digest
+from terl_ray.algorithms.pderl.plan import (distillation_memory, memory_add, memory_latest, pderl_epoch_plan,
+                                            pderl_replace_index)
 
 
 class PDERL:

@@ -1,0 +1,9 @@
+"""PDERL (Bodnar et al., 2020), TD3 variant: :class:`~.method.PDERL` (one generation),
+:mod:`.plan` (the genetic memory and the epoch's plan, numpy), :mod:`.operators` (the
+distillation crossover and the proximal mutation, torch; run on the members' workers).
+Config section ``pderl``.
+"""
+
+from terl_ray.algorithms.pderl.method import PDERL
+
+__all__ = ["PDERL"]
