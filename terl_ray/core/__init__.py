@@ -1,19 +1,22 @@
-"""The shared machinery every method runs on, plain Python (torch and numpy, no Ray).
+"""What every method runs on, knowing no method: plain Python (torch and numpy, no Ray).
 
-- :mod:`.config`: the run's dataclasses (run, TD3, PSO, TERL, ERL, CEM-RL, resources),
-  validation with errors that name the fix, YAML;
+Nothing here imports :mod:`terl_ray.algorithms`, :mod:`terl_ray.loops`, the Ray edge or a
+CLI module (the import contracts in pyproject.toml).
+
+- :mod:`.config`: the run's dataclasses (run, TD3, PSO, TERL, the methods' sections,
+  resources), validation with errors that name the fix, YAML, ``--set`` items;
 - :mod:`.envs`: supported environments, space checks, seeding;
-- :mod:`.td3`: ``TD3Learner`` (the learner of every method here), actor weights as one vector;
+- :mod:`.td3`: ``TD3Learner`` (the learner of every method here but ERL-Re2) and its
+  kernels, actor weights as one vector; :mod:`.erl_actor`: the authors' LayerNorm actor
+  ERL and PDERL may use; :mod:`.nets`: the encoder of ERL-Re2's learner and its policy files;
 - :mod:`.buffer`: the shared replay buffer (numpy ring, idempotent episode insertion);
-- :mod:`.individual`: one individual, an environment plus a learner: evaluate, train, test;
-- :mod:`.coordinator`: the population interface, TERL's loop (``Coordinator``), the
-  in-process population, checkpoints;
-- :mod:`.coordinator_service`: ``CoordinatorService``, any method's loop plus its event
-  log, checkpoint rule and policy files;
-- :mod:`.generations`: the generation loop that drives ERL and CEM-RL through the same
-  population interface;
+- :mod:`.checkpoints`: checkpoint folders (write, list, manifests, verify, choose on resume);
 - :mod:`.outputs`: the event log and the run folder's files (tests.csv, summary, plots,
   TensorBoard); :mod:`.policy`: the policy files and ``load_policy``;
 - :mod:`.errors`, :mod:`.faults`, :mod:`.progress`, :mod:`.procinfo`: stop reasons, fault
   hooks for tests, progress lines, process facts.
+
+The loops that carry the methods out (the individual, TERL's coordinator, the generation
+loop) are :mod:`terl_ray.loops`; :mod:`.coordinator` here only keeps ``list_checkpoints``
+for ``benchmarks/kill_drill.py``.
 """
