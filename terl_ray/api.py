@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
+from terl_ray.algorithms.registry import sections
 from terl_ray.core.config import (ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
                                   validate)
 
@@ -30,8 +31,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from terl_ray.core.policy import Policy
 
-#: The config sections that ``train`` takes as one dict each.
-SECTIONS = ("td3", "pso", "terl", "resources", "rllib", "erl", "cemrl", "pderl", "erl_re2")
+#: The config sections that ``train`` takes as one dict each: the shared ones, then each
+#: method's (:func:`terl_ray.algorithms.registry.sections`).
+SECTIONS = tuple(dict.fromkeys(("td3", "pso", "terl", "resources", *sections())))
 
 ProgressFn = Callable[[int, dict], None]
 
@@ -65,7 +67,7 @@ class TrainResult:
 def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | None,
                   fields_given: dict[str, Any]) -> tuple[RunConfig, bool]:
     """The validated config and whether the schedule was chosen (see ``apply_algo``)."""
-    from terl_ray.run import PRESETS
+    from terl_ray.service.driver import PRESETS
 
     given = {k: v for k, v in fields_given.items() if v is not None}
     if config is not None:
@@ -161,7 +163,7 @@ def train(
             --resume RUN_DIR`` continues it.
     """
     from terl_ray.core.envs import check_env
-    from terl_ray.run import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
+    from terl_ray.service.driver import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
 
     cfg, schedule_given = _build_config(config, preset, {
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,

@@ -20,7 +20,7 @@ from tests.tiers import one_fast
 import yaml
 
 from terl_ray.core.config import run_config, to_dict
-from terl_ray.core.coordinator import list_checkpoints
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 from .test_erl_family import TINY, replay

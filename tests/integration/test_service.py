@@ -15,7 +15,8 @@ from tests.tiers import one_fast
 import yaml
 
 from terl_ray.core.config import to_dict
-from terl_ray.core.coordinator import Coordinator, LocalPopulation, list_checkpoints
+from terl_ray.loops.coordinator import Coordinator, LocalPopulation
+from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 
 

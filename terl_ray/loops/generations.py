@@ -3,8 +3,8 @@ coordinator drives TERL. No Ray here.
 
 A method (:mod:`terl_ray.algorithms`) decides what happens in a generation; this loop
 carries it out through the coordinator's population interface
-(:class:`~terl_ray.core.coordinator.Population`: ``submit``/``gather`` on individuals and on
-``"buffer"``), so the same code runs on :class:`~terl_ray.core.coordinator.LocalPopulation`
+(:class:`~terl_ray.loops.coordinator.Population`: ``submit``/``gather`` on individuals and on
+``"buffer"``), so the same code runs on :class:`~terl_ray.loops.coordinator.LocalPopulation`
 in-process and on :class:`~terl_ray.service.actors.RayPopulation`, where the calls of one batch
 (e.g. every member's evaluation) run at the same time on their actors. What the method
 may ask is :class:`Ops`: rollouts (evaluations), training, actor weights, any other call
@@ -47,7 +47,7 @@ The loop owns what every method shares, under the project's protocol
   checkpoint (the last one holds the last good state; ``--resume`` continues from it).
 
 It has the interface the coordinator actor and ``run.py`` use of a
-:class:`~terl_ray.core.coordinator.Coordinator` (``run_iteration`` runs one generation,
+:class:`~terl_ray.loops.coordinator.Coordinator` (``run_iteration`` runs one generation,
 ``done``, ``finish``, ``checkpoint``, ``checkpoint_due``, ``load_checkpoint``,
 ``progress``, ``timing``), so everything around it is shared.
 """
@@ -62,11 +62,12 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from terl_ray.algorithms import method_class
+from terl_ray.algorithms.interface import PopulationMethod
+from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.checkpoints import load_npz
-from terl_ray.core.config import GENERATION_ALGOS, RunConfig, to_dict
-from terl_ray.core.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
+from terl_ray.core.config import RunConfig, to_dict
+from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BudgetReached, BufferLostError, NonFiniteError
@@ -77,13 +78,14 @@ TEST_INDIVIDUAL = 0
 
 
 def is_generation_algo(cfg: RunConfig) -> bool:
-    return cfg.algo in GENERATION_ALGOS
+    """``cfg.algo`` runs on the generation loop (the registry's 'generations' methods)."""
+    return runs_on(cfg.algo, "generations")
 
 
 def population_size(cfg: RunConfig) -> int:
     """Individuals (actors under Ray) a run needs: TERL's n, or the method's count."""
     if is_generation_algo(cfg):
-        return int(method_class(cfg.algo).num_individuals(cfg))
+        return int(method(cfg.algo).method_class().num_individuals(cfg))
     return int(cfg.terl.pop_size)
 
 
@@ -232,8 +234,8 @@ class Ops:
 
 
 class GenerationLoop:
-    """Runs a population method (``cfg.algo`` in ``GENERATION_ALGOS``) over a
-    :class:`~terl_ray.core.coordinator.Population` built from :func:`population_config`.
+    """Runs a population method (a ``generations`` method of :mod:`terl_ray.algorithms.registry`) over a
+    :class:`~terl_ray.loops.coordinator.Population` built from :func:`population_config`.
 
     Args:
         cfg: validated run config.
@@ -250,7 +252,8 @@ class GenerationLoop:
         if population.n != population_size(cfg):
             raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
         spec = check_env(cfg.env)
-        self.method = method_class(cfg.algo)(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
+        cls = method(cfg.algo).method_class()
+        self.method: PopulationMethod = cls(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
         self.ops = Ops(self)
         self.max_episode_steps = spec.max_episode_steps
         self.last_episode_steps: int | None = None  # of the last episode run one at a time

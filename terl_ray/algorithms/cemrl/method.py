@@ -1,6 +1,6 @@
 """CEM-RL (Pourchot & Sigaud, ICLR 2019) with TD3: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.loops.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``es_grad.py`` main loop (``apourchot/CEM-RL``, run with ``--use_td3``), one
@@ -14,7 +14,7 @@ generation:
    samples are trained against the one shared TD3 critic: per member, ``actor_steps //
    n_grad`` critic steps then ``actor_steps`` actor steps from a fresh Adam, where
    ``actor_steps`` is the previous generation's environment steps
-   (:mod:`~terl_ray.algorithms.cemrl_learner`); the trained weights replace the samples;
+   (:mod:`~terl_ray.algorithms.cemrl.learner`); the trained weights replace the samples;
 3. every member plays ``n_episodes`` noise-free episodes into the shared buffer; its
    fitness is their mean return;
 4. ``sepCEM.tell`` refits ``mu`` and ``cov`` on the ``parents`` best members with log-rank
@@ -49,15 +49,14 @@ Differences from the authors' code (also in the README):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, cemrl_settings
 from terl_ray.core.errors import BudgetReached
-from terl_ray.algorithms.operators import cem_weights, digest, sepcem_initial_elite, sepcem_refit, sepcem_sample
+from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_initial_elite, sepcem_refit, sepcem_sample
+from terl_ray.algorithms.operators import digest
 
-Event = dict[str, Any]
 
 #: The individual holding the shared critic.
 CRITIC_HOLDER = 0
@@ -95,7 +94,7 @@ class CEMRL:
 
     # ------------------------------------------------------------------ the generation
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """``sepCEM(mu_init=actor.get_params(), sigma_init)``: mu is the critic holder's
         seeded initial actor, cov = sigma_init everywhere; the other workers drop their
         critics."""
@@ -111,7 +110,7 @@ class CEMRL:
                  "critic_holder": CRITIC_HOLDER, "weights": [float(w) for w in self.weights],
                  "num_params": int(self.mu.size), "learning_starts": int(self.cfg.td3.learning_starts)}]
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``es_grad.py`` (module docstring). Returns its record."""
         s = self.settings
         t0 = ops.t

@@ -1,6 +1,6 @@
 """PDERL (Bodnar, Day & Lio, AAAI 2020), TD3 variant: what happens in one generation.
 
-A method decides; the generation loop (:mod:`terl_ray.core.generations`) carries it out
+A method decides; the generation loop (:mod:`terl_ray.loops.generations`) carries it out
 through the population interface, in one process or on Ray. No Ray here.
 
 The authors' ``core/agent.py`` ``Agent.train`` (``crisbodnar/pderl``, run as its README
@@ -15,11 +15,11 @@ says, ``run_pderl.py -distil -proximal_mut``), one generation:
    ``new elites + selected``, the pairs taken by summed fitness: the child starts from the
    less fit parent, gets the latest 4,000 transitions of each parent (shuffled) as its
    memory, and for 12 epochs imitates, on those states, whichever parent's action the RL
-   critic values higher (:func:`~terl_ray.algorithms.pderl_operators.distill`); then every
+   critic values higher (:func:`~terl_ray.algorithms.pderl.operators.distill`); then every
    slot but the new elites is *proximally mutated* with probability 0.9: Gaussian noise of
    std ``mut_mag`` on every weight-matrix entry, divided by the sensitivity of the actions
    to it on 256 states of the member's memory
-   (:func:`~terl_ray.algorithms.pderl_operators.proximal_mutation`);
+   (:func:`~terl_ray.algorithms.pderl.operators.proximal_mutation`);
 3. the RL agent plays one noisy episode into the buffer and its own genetic memory;
 4. once the buffer holds more than the learning threshold, the RL agent makes one TD3
    update per environment step of the generation (``frac_frames_train = 1.0``);
@@ -52,16 +52,14 @@ Differences from the authors' code (also in docs/erl-family.md):
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
+from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.core.config import RunConfig, pderl_settings
 from terl_ray.core.errors import BudgetReached
-from terl_ray.algorithms.operators import (cut_champion, digest, distillation_memory, memory_add, memory_latest,
-                                           pderl_epoch_plan, pderl_replace_index)
-
-Event = dict[str, Any]
+from terl_ray.algorithms.operators import cut_champion, digest
+from terl_ray.algorithms.pderl.plan import (distillation_memory, memory_add, memory_latest, pderl_epoch_plan,
+                                            pderl_replace_index)
 
 
 class PDERL:
@@ -95,7 +93,7 @@ class PDERL:
         """k EA workers plus the RL agent."""
         return int(cfg.pderl.pop_size) + 1
 
-    def start(self, ops: Any) -> list[Event]:
+    def start(self, ops: Ops) -> list[Event]:
         """The initial members are the workers' seeded initial actors with empty memories."""
         self.pop = [np.asarray(x, np.float32).copy() for x in ops.get_actors(range(self.k))]
         obs_dim = self.layout[0][1]
@@ -107,7 +105,7 @@ class PDERL:
                  "learning_starts": int(self.cfg.td3.learning_starts),
                  "injection_period": int(self.settings["synch_period"])}]  # generations, counted from 1
 
-    def run_generation(self, ops: Any) -> Event:
+    def run_generation(self, ops: Ops) -> Event:
         """One generation of ``Agent.train`` (module docstring). Returns its record."""
         s, cap, k = self.settings, self.capacity, self.k
         t0 = ops.t
