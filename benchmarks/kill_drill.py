@@ -147,7 +147,7 @@ def _replay(events, cfg) -> None:
 def drill(method: str, kills: int, seed: int, root: Path, timeout: float) -> bool:
     from terl_ray.core.checkpoints import CheckpointError, choose, step_of
     from terl_ray.core.config import run_config, to_dict
-    from terl_ray.core.coordinator import list_checkpoints
+    from terl_ray.core.checkpoints import list_checkpoints
 
     cfg = run_config(CONFIGS[method])
     rng = np.random.default_rng([seed, sum(map(ord, method))])
