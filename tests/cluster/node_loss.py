@@ -40,6 +40,8 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from tests.integration.test_erl_family import TINY  # noqa: E402 - after the path fix
+
 #: Fast failure detection, for tests only: the GCS declares a node dead after ~1.5 s of
 #: failed health checks (library and Ray defaults are untouched).
 FAST_HEALTH_CHECK = {
@@ -62,20 +64,14 @@ CFG = {
 }
 
 
-#: The generation methods' runs: tiny populations, a checkpoint every generation or two.
-GEN_CFG = {
-    "env": "Pendulum-v1", "total_steps": 4000, "seed": 5, "checkpoint_every": 800,
-    # Three individuals (two members and the RL agent; CEM-RL: three members) on three
-    # 1-CPU nodes, the auto share (1 CPU each): no node is free, so every replacement
-    # shares a surviving node's core (an explicit share would wait for room instead).
-    "td3": {"learning_starts": 400, "hidden_sizes": [32, 32], "batch_size": 32, "buffer_capacity": 100_000},
-    "terl": {"test_every": 800, "test_episodes": 2},
-    "erl": {"pop_size": 2, "synch_period": 2},
-    "cemrl": {"pop_size": 3},
-    "pderl": {"pop_size": 2, "synch_period": 2, "genetic_memory": 600, "distil_epochs": 2},
-    "erl_re2": {"pop_size": 2, "encoder_sizes": [32, 24], "critic_sizes": [32, 32], "pevfa_sizes": [32, 32], "pr": 8,
-                "batch_size": 32, "train_min_buffer": 500, "time_steps": 50, "synch_period": 2},
-}
+#: The generation methods' runs: test_erl_family's tiny configs, with smaller populations.
+#: Three individuals (two members and the RL agent; CEM-RL: three members) on three 1-CPU
+#: nodes at the auto share (1 CPU each): no node is free, so every replacement shares a
+#: surviving node's core (an explicit share would wait for room instead).
+GEN_CFG = {**TINY, "total_steps": 4000, "seed": 5, "checkpoint_every": 800,
+           "terl": {**TINY["terl"], "test_every": 800},
+           "erl": {**TINY["erl"], "pop_size": 2}, "cemrl": {**TINY["cemrl"], "pop_size": 3},
+           "pderl": {**TINY["pderl"], "pop_size": 2}, "erl_re2": {**TINY["erl_re2"], "pop_size": 2}}
 
 
 def main() -> int:

@@ -102,6 +102,21 @@ def test_job_submit_to_a_real_head(tmp_path):
 # --------------------------------------------------------------------------- 2. lost nodes
 
 
+def check_losses(losses: list[dict], restores: list[dict]) -> None:
+    """One or two node losses, each lost individual restored once, never on its lost node;
+    prints each loss's recovery time (a number to read, not a bound: it follows the load)."""
+    assert 1 <= len(losses) <= 2, f"{len(losses)} node losses recorded, expected 1 or 2"
+    assert len(restores) == sum(len(x["individuals"]) for x in losses), \
+        f"{len(restores)} restore events for {sum(len(x['individuals']) for x in losses)} lost individuals"
+    for k, loss in enumerate(losses):
+        assert loss["individuals"] and sorted(loss["restored"]) == sorted(loss["individuals"]), \
+            f"loss {k}: individuals {loss['individuals']} lost, {loss['restored']} restored"
+        assert loss["node"] not in loss["nodes_after"], \
+            f"loss {k}: a replacement runs on the removed node {loss['node']} ({loss['nodes_after']})"
+        print(f"loss {k}: the iteration or generation finished {loss['iteration_done_s_after_removal']:.1f} s "
+              f"after the node's removal")
+
+
 @pytest.mark.slow
 def test_lost_worker_nodes_are_survived(tmp_path):
     """Head + 2 workers (1 CPU each), n = 2. After a checkpoint the worker under an
@@ -119,16 +134,7 @@ def test_lost_worker_nodes_are_survived(tmp_path):
     losses, restores = r["losses"], r["restores"]
     # The second removal needs a surviving worker that still hosts an individual; where
     # the first replacement landed (the free worker or the head) decides whether it does.
-    assert 1 <= len(losses) <= 2, f"{len(losses)} node losses recorded, expected 1 or 2"
-    assert len(restores) == sum(len(x["individuals"]) for x in losses), \
-        f"{len(restores)} restore events for {sum(len(x['individuals']) for x in losses)} lost individuals"
-    for k, loss in enumerate(losses):
-        assert loss["individuals"] and sorted(loss["restored"]) == sorted(loss["individuals"]), \
-            f"loss {k}: individuals {loss['individuals']} lost, {loss['restored']} restored"
-        assert loss["node"] not in loss["nodes_after"], \
-            f"loss {k}: a replacement runs on the removed node {loss['node']} ({loss['nodes_after']})"
-        # A number to read, not a bound: recovery time depends on the machine's load.
-        print(f"loss {k}: the iteration finished {loss['iteration_done_s_after_removal']:.1f} s after the node's removal")
+    check_losses(losses, restores)
     first = losses[0]
     # The free node has room for the whole share; whether Ray's resource view already
     # shows it free at restore time depends on its update lag under load, and then the
@@ -313,15 +319,7 @@ def test_lost_worker_node_under_a_generation_method(tmp_path, algo):
     from tests.cluster.node_loss import GEN_CFG
 
     losses, restores = r["losses"], r["restores"]
-    assert 1 <= len(losses) <= 2, f"{len(losses)} node losses recorded, expected 1 or 2"
-    assert len(restores) == sum(len(x["individuals"]) for x in losses), \
-        f"{len(restores)} restore events for {sum(len(x['individuals']) for x in losses)} lost individuals"
-    for k, loss in enumerate(losses):
-        assert loss["individuals"] and sorted(loss["restored"]) == sorted(loss["individuals"]), \
-            f"loss {k}: individuals {loss['individuals']} lost, {loss['restored']} restored"
-        assert loss["node"] not in loss["nodes_after"], \
-            f"loss {k}: a replacement runs on the removed node {loss['node']} ({loss['nodes_after']})"
-        print(f"loss {k}: the generation finished {loss['iteration_done_s_after_removal']:.1f} s after the node's removal")
+    check_losses(losses, restores)
     for rec in restores:
         assert rec["reason"] and rec["retried_call"], f"restore record without reason or call: {rec}"
     assert r["replay_check"] == "ok", f"the event log does not replay: {r['replay_check']}"
