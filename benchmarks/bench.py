@@ -46,7 +46,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from terl_ray.core.buffer import ReplayBuffer  # noqa: E402
-from terl_ray.core.config import TD3Config, run_config  # noqa: E402
+from terl_ray.algorithms.config import run_config
+from terl_ray.core.config import TD3Config  # noqa: E402
 from terl_ray.core.td3 import TD3Learner  # noqa: E402
 
 OBS, ACT, B = 11, 3, 256

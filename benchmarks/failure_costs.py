@@ -87,7 +87,7 @@ def individual_lost(tmp):
     import ray
 
     from terl_ray.service.actors import start_coordinator
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:

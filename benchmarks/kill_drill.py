@@ -146,7 +146,8 @@ def _replay(events, cfg) -> None:
 
 def drill(method: str, kills: int, seed: int, root: Path, timeout: float) -> bool:
     from terl_ray.core.checkpoints import CheckpointError, choose, step_of
-    from terl_ray.core.config import run_config, to_dict
+    from terl_ray.algorithms.config import run_config
+    from terl_ray.core.config import to_dict
     from terl_ray.core.checkpoints import list_checkpoints
 
     cfg = run_config(CONFIGS[method])

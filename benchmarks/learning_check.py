@@ -26,7 +26,7 @@ def one_run(args: tuple[str, str, int, int]) -> tuple[str, int, float, float]:
     env, precision, seed, steps = args
     import torch
 
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
     from terl_ray.loops.coordinator import run_local
 
     torch.set_num_threads(1)

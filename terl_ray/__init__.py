@@ -11,7 +11,7 @@ from typing import Any
 
 __all__ = ["Policy", "TrainResult", "load_policy", "train"]
 
-_LAZY = {"train": "api", "TrainResult": "api", "load_policy": "core.policy", "Policy": "core.policy"}
+_LAZY = {"train": "api", "TrainResult": "api", "load_policy": "algorithms.policies", "Policy": "core.policy"}
 
 
 def __getattr__(name: str) -> Any:

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from terl_ray.algorithms.registry import sections
-from terl_ray.core.config import (ConfigError, RunConfig, from_dict, merge, run_config, to_dict,
-                                  validate)
+from terl_ray.algorithms.config import RunConfig, run_config, validate
+from terl_ray.core.config import ConfigError, from_dict, merge, to_dict
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -81,7 +81,7 @@ def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | No
             return validate(from_dict(RunConfig, to_dict(config))), True
         if isinstance(config, Mapping):
             return run_config(dict(config)), "schedule" in config
-        raise ConfigError(f"config = {type(config).__name__} is invalid: give a terl_ray.core.config.RunConfig "
+        raise ConfigError(f"config = {type(config).__name__} is invalid: give a terl_ray.algorithms.config.RunConfig "
                           "or a dict of its fields")
     if preset is not None and preset not in PRESETS:
         raise ConfigError(f"preset = {preset!r} is invalid: choose one of {', '.join(sorted(PRESETS))}")
@@ -130,7 +130,7 @@ def train(
     Args:
         env: gymnasium id with a Box action space (default: the config's, Pendulum-v1).
         total_steps, seed, algo, schedule, checkpoint_every, keep_checkpoints: the
-            top-level fields of :class:`~terl_ray.core.config.RunConfig`.
+            top-level fields of :class:`~terl_ray.algorithms.config.RunConfig`.
         terl, td3, pso, resources, rllib, erl, cemrl, pderl, erl_re2: one dict per config
             section (``erl_re2`` for ``algo='erl-re2'``), e.g.
             ``td3={"learning_starts": 500, "hidden_sizes": [64, 64]}``.
@@ -215,7 +215,8 @@ def result_of(run_dir: str | Path) -> TrainResult:
     import pandas as pd
     import yaml
 
-    from terl_ray.core.policy import load_policy, policy_path
+    from terl_ray.algorithms.policies import load_policy
+    from terl_ray.core.policy import policy_path
 
     run_dir = Path(run_dir)
     if not (run_dir / "summary.json").is_file():

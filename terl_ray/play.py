@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from terl_ray.core.config import ConfigError
     from terl_ray.core.envs import make_env
-    from terl_ray.core.policy import load_policy
+    from terl_ray.algorithms.policies import load_policy
 
     try:
         policy = load_policy(args.run, "best" if args.best else "final")

@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 from terl_ray.algorithms.registry import method, names, runs_on
-from terl_ray.core.config import ConfigError, RunConfig, load_yaml, merge, parse_set, run_config
+from terl_ray.algorithms.config import RunConfig, run_config
+from terl_ray.core.config import ConfigError, load_yaml, merge, parse_set
 from terl_ray.core.progress import DEFAULT_EVERY_S
 # The library this CLI calls, re-exported for scripts and tests that import it from here.
 from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_precision, default_out,

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Protocol, Sequence
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from terl_ray.core.config import RunConfig
+    from terl_ray.algorithms.config import RunConfig
 
 #: One record of the event log (TERL-SPEC.md, "The event log").
 Event = dict[str, Any]

@@ -66,7 +66,7 @@ def run_actor_layout(cfg: Any, obs_dim: int, act_dim: int) -> list[tuple[int, ..
     """The layout of a run's actors: TD3's (:func:`actor_layout` on ``td3.hidden_sizes``),
     or for ``erl.actor`` / ``pderl.actor: authors`` the authors' 128-128 LayerNorm actor
     (:func:`terl_ray.core.erl_actor.authors_layout`)."""
-    from terl_ray.core.config import actor_arch
+    from terl_ray.algorithms.config import actor_arch
 
     if actor_arch(cfg) == "authors":
         from terl_ray.core.erl_actor import authors_layout

@@ -7,9 +7,9 @@ through Ray Tune only), the config section that holds its population, what it fi
 config, and, for a population method, its class (imported on first use).
 
 The CLI's ``--algo`` choices, ``apply_algo``, the Tune grid runner, ``terl_ray.train``'s
-sections and the generation loop all read this table. ``terl_ray.core.config`` validates
-the same names (``ALGOS``, ``GENERATION_ALGOS``, ``RLLIB_ALGOS``; core imports no method):
-``tests/unit/test_registry.py`` checks the two agree.
+sections, the generation loop and the config all read this table:
+:mod:`terl_ray.algorithms.config` validates its names (``ALGOS``, ``GENERATION_ALGOS``,
+``RLLIB_ALGOS`` are built from it), ``tests/unit/test_registry.py`` checks each validates.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class Method:
         return self.load()
 
 
-#: In the order of ``terl_ray.core.config.ALGOS``.
+#: The order of ``--algo``'s choices and of ``terl_ray.algorithms.config.ALGOS``.
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("terl", "TERL", "iterations", section="terl"),
     # One individual that always trains: n = 1, and ratio 1.0 keeps it in stage 1 (no stage

@@ -30,7 +30,7 @@ import pandas as pd
 import yaml
 
 from terl_ray.analysis.results import _run_dirs, run_info
-from terl_ray.core.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
+from terl_ray.algorithms.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
 
 #: The algorithms whose event log has Algorithm 1's records (TD3 is TERL with n = 1).
 ALGORITHMS = ("terl", "td3")

@@ -13,6 +13,6 @@ and reports the same Tune metrics as TERL's trainable. This package imports neit
 nor RLlib at import time.
 """
 
-from terl_ray.core.config import RLLIB_ALGOS  # ("ppo", "sac"): the config knows every algo name
+from terl_ray.algorithms.config import RLLIB_ALGOS  # ("ppo", "sac"): the config knows every algo name
 
 __all__ = ["RLLIB_ALGOS"]

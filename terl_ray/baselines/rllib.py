@@ -28,7 +28,7 @@ remote Learner): by default every trial samples on its own local EnvRunner with 
 and updates in its own process (``rllib.num_env_runners = 0``, ``rllib.num_learners = 0``),
 so a trial is one 1-CPU bundle; :func:`rllib_bundles` counts whatever is configured.
 
-What the protocol changes, and why (each one a field of :class:`~terl_ray.core.config.RLlibConfig`):
+What the protocol changes, and why (each one a field of :class:`~terl_ray.algorithms.rllib.config.RLlibConfig`):
 
 - SAC's update-to-data ratio: one gradient update per environment step
   (``rllib.updates_per_step = 1.0``, TD3's ratio). RLlib's "natural" ratio is one update
@@ -89,7 +89,8 @@ import numpy as np
 
 from terl_ray.core.checkpoints import FORMAT as CHECKPOINT_FORMAT
 from terl_ray.core.checkpoints import CheckpointError, choose, set_aside, write_manifest
-from terl_ray.core.config import RLLIB_ALGOS, ConfigError, RunConfig, from_dict, to_dict, validate
+from terl_ray.algorithms.config import RLLIB_ALGOS, RunConfig, validate
+from terl_ray.core.config import ConfigError, from_dict, to_dict
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
@@ -552,7 +553,7 @@ def single_agent(cfg: RunConfig) -> RunConfig:
     """The config an RLlib run records: one agent (``terl.pop_size = 1``, ``terl.ratio =
     1.0``, like the TD3 baseline), so config.yaml, the test records (stage 1, individual 0)
     and summary.json agree."""
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
 
     cfg = validate(cfg)
     if cfg.algo not in RLLIB_ALGOS:
@@ -666,7 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Path, Path | None]:
-    from terl_ray.core.config import load_yaml, run_config
+    from terl_ray.algorithms.config import run_config
+    from terl_ray.core.config import load_yaml
     from terl_ray.core.envs import check_env
     from terl_ray.core.config import parse_set
     from terl_ray.core.outputs import default_out

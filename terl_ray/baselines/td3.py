@@ -36,7 +36,8 @@ import sys
 from typing import Any
 
 from terl_ray.algorithms.registry import method
-from terl_ray.core.config import RunConfig, run_config, to_dict
+from terl_ray.algorithms.config import RunConfig, run_config
+from terl_ray.core.config import to_dict
 
 #: The fields :func:`td3_config` always sets (the registry's td3 entry, and the algo).
 TD3_FIXED: dict[str, Any] = {"algo": "td3", **method("td3").fixed}

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict
+from terl_ray.core.config import ConfigError, RunSettings, from_dict, to_dict
 
 MANIFEST = "manifest.json"
 #: ``checkpoint_format`` in ``coordinator.json``: 2 = with a manifest (1, implicit: without).
@@ -313,7 +313,7 @@ def begin_checkpoint(run_dir: str | Path, t: int) -> tuple[Path, Path]:
     return tmp, final
 
 
-def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunConfig) -> Path:
+def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunSettings) -> Path:
     """Write the driver's state and the config, move ``tmp`` into place atomically and drop
     the checkpoints beyond ``keep_checkpoints``. Returns the checkpoint folder."""
     # checkpoint_format: this checkpoint has a manifest (one without it is then damaged).
@@ -338,9 +338,10 @@ def list_checkpoints(run_dir: str | Path) -> list[Path]:
                   and (p / "coordinator.json").is_file())
 
 
-def checkpoint_config(ckpt: str | Path) -> RunConfig:
-    """The config a checkpoint was written with."""
-    return from_dict(RunConfig, json.loads((Path(ckpt) / "config.json").read_text()))
+def checkpoint_config(ckpt: str | Path, cls: type) -> Any:
+    """The config a checkpoint was written with, as a ``cls`` (the run's config class,
+    :class:`terl_ray.algorithms.config.RunConfig`; core does not know it)."""
+    return from_dict(cls, json.loads((Path(ckpt) / "config.json").read_text()))
 
 
 __all__ = ["CHECKPOINT_PREFIX", "CheckpointError", "Choice", "FORMAT", "MANIFEST", "begin_checkpoint", "candidates",

@@ -26,7 +26,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from terl_ray.core.config import GENERATION_ALGOS, RunConfig, section_of, to_dict
+from terl_ray.core.config import RunSettings, to_dict
 
 TEST_COLUMNS = ["t", "stage", "individual", "return_mean", "return_std", "wall_time"]
 #: tests.csv columns of ERL and PDERL only: their RL agent's own test at each test point
@@ -72,7 +72,7 @@ class EventLog:
             self._fh.close()
 
 
-def default_out(cfg: RunConfig) -> Path:
+def default_out(cfg: RunSettings) -> Path:
     """The default run folder of a new run: ``runs/<env>-<algo>-s<seed>-<time>``."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{cfg.env}-{cfg.algo}-s{cfg.seed}-{stamp}"
@@ -328,7 +328,7 @@ def write_tests_csv(run_dir: str | Path, events: Iterable[dict]) -> Path:
     return path
 
 
-def write_config(run_dir: str | Path, cfg: RunConfig) -> Path:
+def write_config(run_dir: str | Path, cfg: RunSettings) -> Path:
     path = Path(run_dir) / "config.yaml"
     path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     return path
@@ -365,7 +365,7 @@ def plot_learning_curve(run_dir: str | Path, events: list[dict], title: str) -> 
     return path
 
 
-def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
+def summarise(cfg: RunSettings, events: list[dict], wall_s: float) -> dict:
     """The summary of a finished run (``summary.json``).
 
     ``budget_steps`` is the configured budget (``total_steps`` of the config);
@@ -385,9 +385,8 @@ def summarise(cfg: RunConfig, events: list[dict], wall_s: float) -> dict:
         "env": cfg.env,
         "algo": cfg.algo,
         "seed": cfg.seed,
-        "pop_size": (getattr(cfg, section_of(cfg.algo)).pop_size if cfg.algo in GENERATION_ALGOS
-                     else cfg.terl.pop_size),
-        "ratio": cfg.terl.ratio,
+        "pop_size": cfg.population_size,
+        "ratio": cfg.exploration_ratio,
         "schedule": cfg.schedule,
         "budget_steps": int(cfg.total_steps),
         "steps_taken": int(t),
@@ -426,7 +425,7 @@ def _json_safe(x: Any) -> Any:
     return _clean(x)
 
 
-def finish_run(run_dir: str | Path, cfg: RunConfig, events: list[dict], wall_s: float,
+def finish_run(run_dir: str | Path, cfg: RunSettings, events: list[dict], wall_s: float,
                *, echo: bool = True, **extra: Any) -> dict:
     """The tail of every finished run: summary.json (``summarise`` plus ``extra`` keys),
     tests.parquet beside tests.csv, and (if ``echo``) the one-line summary on stdout."""

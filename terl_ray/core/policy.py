@@ -185,24 +185,6 @@ def policy_record(flat: np.ndarray, env_id: str, obs_dim: int, act_dim: int, hid
     }
 
 
-def run_policy_record(cfg: Any, spec: Any, flat: np.ndarray, **meta: Any) -> dict[str, Any]:
-    """The policy record of a run's actor ``flat`` (``cfg``: its ``RunConfig``, ``spec``:
-    its ``EnvSpec``): the architecture follows ``cfg.algo``."""
-    from terl_ray.core.config import actor_arch
-
-    if cfg.algo == "erl-re2":
-        shape: dict[str, Any] = {"hidden_sizes": cfg.erl_re2.encoder_sizes, "arch": "encoder_head",
-                                 "layer_norm": cfg.erl_re2.layer_norm}
-    elif actor_arch(cfg) == "authors":
-        from terl_ray.core.erl_actor import AUTHORS_HIDDEN
-
-        shape = {"hidden_sizes": AUTHORS_HIDDEN, "arch": "authors"}
-    else:
-        shape = {"hidden_sizes": cfg.td3.hidden_sizes}
-    return policy_record(flat, spec.env_id, spec.obs_dim, spec.act_dim, act_low=spec.act_low,
-                         act_high=spec.act_high, algo=cfg.algo, seed=int(cfg.seed), **shape, **meta)
-
-
 def write_policy(path: str | Path, record: dict[str, Any]) -> Path:
     """``torch.save`` the record atomically (a reader never sees half a file)."""
     import torch
@@ -355,7 +337,7 @@ def policy_path(run_dir: str | Path, which: str = "final") -> Path:
     return Path(run_dir) / POLICY_FILES[which]
 
 
-def _run_algo(run_dir: Path) -> str | None:
+def run_algo(run_dir: Path) -> str | None:
     """The ``algo`` a run folder's ``config.yaml`` names, or None where it cannot say."""
     try:
         import yaml
@@ -390,14 +372,6 @@ def load_policy(run_dir: str | Path, which: str = "final") -> Policy:
         if not p.is_dir():
             raise FileNotFoundError(f"{str(p)!r} is not a run folder (no such directory)")
         if not path.is_file():
-            from terl_ray.core.config import RLLIB_ALGOS
-
-            algo = _run_algo(p)
-            if algo in RLLIB_ALGOS:
-                raise FileNotFoundError(
-                    f"{str(p)!r} is an RLlib {algo.upper()} run, which writes no {path.name}: its policy is "
-                    "in its RLlib checkpoint (checkpoints/step_<t>/algorithm; "
-                    "ray.rllib.algorithms.Algorithm.from_checkpoint loads it)")
             when = "at every checkpoint and at its end" if which == "final" else "at its first test"
             raise FileNotFoundError(
                 f"{str(path)!r} does not exist: a run writes {path.name} {when}; finish this one "

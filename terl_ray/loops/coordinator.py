@@ -28,7 +28,8 @@ from terl_ray.core.buffer import ReplayBuffer
 from terl_ray.core.checkpoints import (CHECKPOINT_PREFIX, begin_checkpoint, commit_checkpoint,
                                       load_npz)
 from terl_ray.algorithms.terl import TwoStageController, outcome_event, pso_population
-from terl_ray.core.config import RunConfig, to_dict
+from terl_ray.algorithms.config import RunConfig
+from terl_ray.core.config import to_dict
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError, NonFiniteError
 from terl_ray.loops.individual import Individual

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
-from terl_ray.core.config import RunConfig
+from terl_ray.algorithms.config import RunConfig
 from terl_ray.loops.coordinator import Event, Population
 from terl_ray.core.envs import check_env
 from terl_ray.loops.generations import make_driver
@@ -117,7 +117,8 @@ class CoordinatorService:
     def _write_final(self) -> None:
         """``policy.pt``: the driver's deployed actor now (``final_policy``), and the test
         it last had (if nothing changed since)."""
-        from terl_ray.core.policy import POLICY_FILES, run_policy_record, write_policy
+        from terl_ray.algorithms.policies import run_policy_record
+        from terl_ray.core.policy import POLICY_FILES, write_policy
 
         got = self.coord.final_policy()
         if got is None:  # nothing to deploy yet (no generation has run)
@@ -128,7 +129,8 @@ class CoordinatorService:
     def _write_best(self, force: bool = False) -> None:
         """``policy_best.pt`` after a new best test (or, with ``force``, whatever the
         driver holds: none removes a stale file)."""
-        from terl_ray.core.policy import POLICY_FILES, run_policy_record, write_policy
+        from terl_ray.algorithms.policies import run_policy_record
+        from terl_ray.core.policy import POLICY_FILES, write_policy
 
         best = self.coord.best
         if not force and best.version == self._best_written:

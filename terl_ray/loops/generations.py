@@ -66,7 +66,8 @@ from terl_ray.algorithms.interface import PopulationMethod
 from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.checkpoints import load_npz
-from terl_ray.core.config import RunConfig, to_dict
+from terl_ray.algorithms.config import RunConfig
+from terl_ray.core.config import to_dict
 from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
 from terl_ray.core.envs import check_env

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from terl_ray.core.checkpoints import load_tensors
-from terl_ray.core.config import RunConfig, actor_arch
+from terl_ray.algorithms.config import RunConfig, actor_arch
 from terl_ray.core.errors import NonFiniteError
 from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
 from terl_ray.core.procinfo import peak_rss_mib

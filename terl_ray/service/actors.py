@@ -24,7 +24,7 @@ from ray.exceptions import GetTimeoutError, ObjectLostError, RayActorError
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from terl_ray.service.buffer_actor import BufferActor
-from terl_ray.core.config import RunConfig
+from terl_ray.algorithms.config import RunConfig
 from terl_ray.loops.coordinator_service import CoordinatorService, precisions_of
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BufferLostError

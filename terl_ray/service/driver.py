@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from terl_ray.algorithms.registry import method, runs_on
-from terl_ray.core.config import ConfigError, RunConfig, run_config, to_dict
+from terl_ray.algorithms.config import RunConfig, run_config
+from terl_ray.core.config import ConfigError, to_dict
 from terl_ray.core.envs import check_env
 from terl_ray.core.outputs import default_out
 from terl_ray.core.progress import DEFAULT_EVERY_S
@@ -127,7 +128,7 @@ def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> 
     choice = choose(run_dir, trust=trust)
     ckpt = choice.ckpt
     probe(ckpt)
-    cfg = checkpoint_config(ckpt)
+    cfg = checkpoint_config(ckpt, RunConfig)
     if sets:
         cfg = run_config(to_dict(cfg), **sets)
     check_env(cfg.env)

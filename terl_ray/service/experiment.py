@@ -39,7 +39,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from terl_ray.core.config import ConfigError, RunConfig, load_yaml, run_config, to_dict
+from terl_ray.algorithms.config import RunConfig, run_config
+from terl_ray.core.config import ConfigError, load_yaml, to_dict
 
 TOP_KEYS = {"name", "description", "base", "grid", "variants", "smoke", "tune"}
 TUNE_KEYS = {"max_concurrent_trials", "cpus_per_individual", "cpus_driver", "storage_path", "num_to_keep"}

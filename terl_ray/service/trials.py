@@ -13,7 +13,8 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from terl_ray.core.config import RunConfig, from_dict
+from terl_ray.algorithms.config import RunConfig
+from terl_ray.core.config import from_dict
 # The metric names of a trial are the run folder's TensorBoard tags too: one mapping.
 from terl_ray.core.outputs import metrics_of_test as _metrics
 

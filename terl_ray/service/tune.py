@@ -35,7 +35,8 @@ import time
 from pathlib import Path
 
 from terl_ray.algorithms.registry import runs_on
-from terl_ray.core.config import ConfigError, RunConfig, from_dict, to_dict, validate
+from terl_ray.algorithms.config import RunConfig, validate
+from terl_ray.core.config import ConfigError, from_dict, to_dict
 from terl_ray.service.experiment import Experiment, load_experiment, trial_name
 from terl_ray.service.trials import restore_trial, trial_bundles, trial_reporter
 

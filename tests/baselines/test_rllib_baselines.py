@@ -8,7 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from terl_ray.core.config import run_config, to_dict
+from terl_ray.algorithms.config import run_config
+from terl_ray.core.config import to_dict
 from terl_ray.core.outputs import read_events
 
 from .helpers import assert_shared_format

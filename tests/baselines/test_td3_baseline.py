@@ -45,7 +45,7 @@ def test_td3_baseline_and_terl_run_the_same_update_code(monkeypatch):
     import torch
 
     import terl_ray.baselines.td3 as td3_baseline
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
     from terl_ray.loops.coordinator import run_local
     from terl_ray.loops.individual import Individual
     from terl_ray.core.td3 import TD3Learner

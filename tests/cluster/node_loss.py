@@ -92,7 +92,7 @@ def main() -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a killed test still shuts the cluster down
 
     from terl_ray.service.actors import start_coordinator
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,7 @@ TINY = {
 @pytest.fixture
 def tiny_cfg():
     """A validated tiny config; pass overrides as dotted keys."""
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
 
     def make(**overrides):
         return run_config(TINY, **overrides)

@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 
 import terl_ray
-from terl_ray.core.config import ConfigError, RunConfig
+from terl_ray.algorithms.config import RunConfig
+from terl_ray.core.config import ConfigError
 from terl_ray.core.outputs import read_events, read_tensorboard
 
 TAGS = {"test/return_mean", "test/return_max", "test/return_min", "controller/stage",
@@ -203,7 +204,7 @@ def test_train_td3_from_a_config_quietly(tmp_path, capsys):
 def test_stopped_in_process_run_has_a_policy_and_resumes(tmp_path):
     """Ctrl-C of an in-process run stops after the iteration, with a checkpoint and
     policy.pt; the resumed run keeps the best test from before the stop."""
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
     from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.core.faults import SignalOnEvent
     from terl_ray.core.policy import load_policy

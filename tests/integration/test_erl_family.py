@@ -11,7 +11,8 @@ import pytest
 from tests.tiers import one_fast
 import yaml
 
-from terl_ray.core.config import cemrl_settings, erl_re2_settings, erl_settings, pderl_settings, run_config, to_dict
+from terl_ray.algorithms.config import cemrl_settings, erl_re2_settings, erl_settings, pderl_settings, run_config
+from terl_ray.core.config import to_dict
 from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 

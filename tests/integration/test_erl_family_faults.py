@@ -19,7 +19,8 @@ import pytest
 from tests.tiers import one_fast
 import yaml
 
-from terl_ray.core.config import run_config, to_dict
+from terl_ray.algorithms.config import run_config
+from terl_ray.core.config import to_dict
 from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events
 

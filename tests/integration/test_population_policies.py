@@ -121,7 +121,7 @@ def test_final_policy_is_the_best_of_the_last_round_of_tests():
 def test_stop_then_resume_keeps_the_policy_files(run, tmp_path):
     """A stop at a checkpoint leaves policy.pt at that checkpoint's step; the resumed run
     ends with the straight run's policy files (same best test, same final actor)."""
-    from terl_ray.core.config import run_config
+    from terl_ray.algorithms.config import run_config
     from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.core.faults import SignalOnEvent
     from terl_ray.core.policy import load_policy

@@ -186,7 +186,8 @@ def test_a_nan_test_return_breaks_no_reader(runset, tmp_path):
     from terl_ray.core.outputs import EventLog, plot_learning_curve, read_events, summarise, write_summary, write_tests_csv
     from terl_ray.analysis.report import build
     from terl_ray.run import best_test_return
-    from terl_ray.core.config import load_yaml, run_config
+    from terl_ray.algorithms.config import run_config
+    from terl_ray.core.config import load_yaml
 
     run = tmp_path / "nan-run"
     shutil.copytree(runset.td3[0], run)

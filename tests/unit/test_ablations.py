@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from terl_ray.algorithms.terl import TwoStageController
-from terl_ray.core.config import ConfigError, run_config
+from terl_ray.algorithms.config import run_config
+from terl_ray.core.config import ConfigError
 
 from .replay import ReplayError, check_event_log, check_run_log
 from .test_controller import drive_log, make, run_iteration

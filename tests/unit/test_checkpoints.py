@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from terl_ray.core.checkpoints import MANIFEST, CheckpointError, verify, write_manifest
-from terl_ray.core.config import run_config
+from terl_ray.algorithms.config import run_config
 from terl_ray.loops.coordinator import Coordinator, LocalPopulation
 from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.core.outputs import read_events

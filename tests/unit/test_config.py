@@ -7,22 +7,8 @@ from dataclasses import fields, is_dataclass
 import pytest
 import yaml
 
-from terl_ray.core.config import (
-    ConfigError,
-    PSOConfig,
-    ResourceConfig,
-    RunConfig,
-    TD3Config,
-    TERLConfig,
-    field_help,
-    from_dict,
-    load_yaml,
-    merge,
-    replace,
-    run_config,
-    to_dict,
-    validate,
-)
+from terl_ray.algorithms.config import PSOConfig, RunConfig, TERLConfig, run_config, validate
+from terl_ray.core.config import ConfigError, ResourceConfig, TD3Config, field_help, from_dict, load_yaml, merge, replace, to_dict
 
 
 def test_defaults_match_the_spec():

@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from terl_ray.core.config import run_config
+from terl_ray.algorithms.config import run_config
 from terl_ray.loops.coordinator import Coordinator, LocalPopulation, run_local
 from terl_ray.core.checkpoints import list_checkpoints
 

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from terl_ray.core.config import ConfigError, TD3Config, erl_settings, run_config
+from terl_ray.algorithms.config import erl_settings, run_config
+from terl_ray.core.config import ConfigError, TD3Config
 from terl_ray.core.erl_actor import AUTHORS_HIDDEN, AuthorsActor, AuthorsActorLearner, authors_layout, authors_normalised
 from terl_ray.core.td3 import TD3Learner
 

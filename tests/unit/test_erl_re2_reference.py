@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from terl_ray.core.config import ERLRe2Config
+from terl_ray.algorithms.config import ERLRe2Config
 from terl_ray.algorithms.erl_re2.learner import ERLRe2Learner
 from tests.unit.erl_re2_reference import (RefState, assert_close, assert_weights_close, learner_grads,
                                           reference_update)

@@ -10,7 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from terl_ray.core.config import ConfigError, cemrl_settings, erl_settings, run_config
+from terl_ray.algorithms.config import cemrl_settings, erl_settings, run_config
+from terl_ray.core.config import ConfigError
 from terl_ray.loops.coordinator import LocalPopulation
 from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.loops.generations import GenerationLoop, population_config, population_size, run_generations_local
@@ -95,7 +96,7 @@ def test_erl_log_replays(erl_run):
 def test_erl_injection_period_against_the_episode_count(k, num_evals, synch):
     """config.erl_injection_period against run_erl.py's rule itself: inject after the
     generations whose cumulative episode count is a multiple of synch_period."""
-    from terl_ray.core.config import erl_injection_period
+    from terl_ray.algorithms.config import erl_injection_period
 
     games, hits = 0, []
     for g in range(1, 201):
@@ -411,7 +412,8 @@ def test_report_shows_erl_and_cemrl_columns(erl_run, cem_run, tmp_path):
 def test_method_configs_document_every_field():
     from dataclasses import fields
 
-    from terl_ray.core.config import CEMRLConfig, ERLConfig, field_help
+    from terl_ray.algorithms.config import CEMRLConfig, ERLConfig
+    from terl_ray.core.config import field_help
 
     for cls, src in ((ERLConfig, "run_erl.py"), (CEMRLConfig, "es_grad.py")):
         h = field_help(cls)

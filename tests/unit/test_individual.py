@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from terl_ray.core.buffer import ReplayBuffer
-from terl_ray.core.config import run_config
+from terl_ray.algorithms.config import run_config
 from terl_ray.core.errors import NonFiniteError
 from terl_ray.loops.individual import Individual
 

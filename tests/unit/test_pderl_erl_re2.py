@@ -10,8 +10,8 @@ from dataclasses import fields
 
 import pytest
 
-from terl_ray.core.config import (ConfigError, ERLRe2Config, PDERLConfig, erl_re2_settings, field_help,
-                                  pderl_settings, run_config)
+from terl_ray.algorithms.config import ERLRe2Config, PDERLConfig, erl_re2_settings, pderl_settings, run_config
+from terl_ray.core.config import ConfigError, field_help
 from terl_ray.loops.coordinator import LocalPopulation
 from terl_ray.core.checkpoints import list_checkpoints
 from terl_ray.loops.generations import GenerationLoop, population_config, population_size, run_generations_local

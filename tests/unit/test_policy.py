@@ -8,6 +8,7 @@ import torch
 
 from terl_ray.core.config import TD3Config
 from terl_ray.core.envs import check_env
+from terl_ray.algorithms.policies import load_policy as load_run_policy
 from terl_ray.core.policy import BestTest, Policy, load_policy, policy_record, write_policy
 from terl_ray.core.td3 import TD3Learner
 
@@ -87,10 +88,12 @@ def test_clear_errors(learner_and_file, tmp_path):
     (rl / "config.yaml").write_text("algo: sac\nenv: Pendulum-v1\n")
     with pytest.raises(FileNotFoundError, match=r"is an RLlib SAC run, which writes no policy.pt: its policy "
                                                 r"is in its RLlib checkpoint"):
-        load_policy(rl)
+        load_run_policy(rl)
     (rl / "config.yaml").write_text("algo: td3\n")
     with pytest.raises(FileNotFoundError, match="does not exist: a run writes policy.pt at every checkpoint"):
         load_policy(rl)
+    with pytest.raises(FileNotFoundError, match="does not exist: a run writes policy.pt at every checkpoint"):
+        load_run_policy(rl)
 
 
 def test_best_test_keeps_the_strict_maximum_and_fetches_only_new_bests(tmp_path):

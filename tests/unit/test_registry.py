@@ -1,19 +1,33 @@
-"""The registry from --algo name to method (terl_ray.algorithms.registry) agrees with the
-names the config validates, and every population method has the interface's shape."""
+"""The registry from --algo name to method (terl_ray.algorithms.registry) is what the
+config validates, every section it names is a config section, and every population method
+has the interface's shape."""
 
 import inspect
 
 from terl_ray.algorithms import interface, registry
-from terl_ray.core import config
+import pytest
+
+from terl_ray.algorithms import config
+from terl_ray.core.config import ConfigError
 
 
 def test_registry_names_are_the_configs():
     assert registry.names() == list(config.ALGOS)
     assert registry.population_methods() == list(config.GENERATION_ALGOS)
     assert registry.names(loop="rllib") == list(config.RLLIB_ALGOS)
+    for name in registry.names():
+        config.run_config(algo=name)  # every registered name validates...
+        section = registry.method(name).section
+        if section is not None:
+            assert hasattr(config.RunConfig(), section)
     for name in registry.population_methods():
         assert registry.method(name).section == config.section_of(name)
-        assert hasattr(config.RunConfig(), registry.method(name).section)
+        # ...and a run summary's pop_size is the method's own section's
+        cfg = config.run_config(algo=name, **{f"{config.section_of(name)}.pop_size": 7})
+        assert cfg.population_size == 7
+    assert config.run_config(algo="terl", **{"terl.pop_size": 3}).population_size == 3
+    with pytest.raises(ConfigError, match="algo = 'nope' is invalid: choose one of terl, td3"):
+        config.run_config(algo="nope")  # ...and nothing else does
 
 
 def test_the_cli_offers_what_it_runs():

@@ -6,7 +6,7 @@ import pytest
 
 from terl_ray.core import outputs
 from terl_ray.service import trials
-from terl_ray.core.config import run_config
+from terl_ray.algorithms.config import run_config
 from terl_ray.core.outputs import TensorBoardLog, metrics_of_test, read_tensorboard, summarise
 
 TAGS = {"test/return_mean", "test/return_max", "test/return_min", "controller/stage",

@@ -184,7 +184,8 @@ def test_bf16_keeps_q_and_the_td_error_in_float32(device, monkeypatch):
 
 
 def test_precision_is_validated():
-    from terl_ray.core.config import ConfigError, run_config
+    from terl_ray.algorithms.config import run_config
+    from terl_ray.core.config import ConfigError
 
     with pytest.raises(ConfigError, match="td3.precision"):
         run_config({"td3": {"precision": "fp16"}})

@@ -10,7 +10,7 @@ import copy
 import numpy as np
 import pytest
 
-from terl_ray.core.config import run_config
+from terl_ray.algorithms.config import run_config
 from terl_ray.loops.coordinator import Coordinator, LocalPopulation
 
 

@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
-from terl_ray.core.config import RunConfig, cemrl_settings
+from terl_ray.algorithms.config import RunConfig, cemrl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_initial_elite, sepcem_refit, sepcem_sample
 from terl_ray.algorithms.operators import digest
@@ -66,7 +66,7 @@ class CEMRL:
     """CEM-RL's generation as a plain-Python decision maker.
 
     Args:
-        cfg: the run's config (``cfg.cemrl``, resolved by :func:`~terl_ray.core.config.cemrl_settings`).
+        cfg: the run's config (``cfg.cemrl``, resolved by :func:`~terl_ray.algorithms.cemrl.config.cemrl_settings`).
         layout: shapes of the actor's tensors (unused by CEM, which treats the actor as one
             vector; kept for a uniform constructor).
     """

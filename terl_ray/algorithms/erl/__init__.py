@@ -5,6 +5,21 @@ authors' actor, ``erl.actor: authors``, :mod:`terl_ray.core.erl_actor`); its con
 section is ``erl`` (``ERLConfig``, ``erl_settings``).
 """
 
-from terl_ray.algorithms.erl.method import ERL
+from typing import Any
+
+# Imported on first use: ``erl.config`` is read by ``terl_ray.algorithms.config`` without
+# loading the method (whose module reads ``RunConfig`` back from there).
+_LAZY = {"ERL": "method"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["ERL"]

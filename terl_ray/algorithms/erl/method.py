@@ -45,7 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
-from terl_ray.core.config import RunConfig, erl_injection_period, erl_settings
+from terl_ray.algorithms.config import RunConfig, erl_injection_period, erl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
 
@@ -55,7 +55,7 @@ class ERL:
 
     Args:
         cfg: the run's config (``cfg.erl``, per-task values resolved by
-            :func:`~terl_ray.core.config.erl_settings`).
+            :func:`~terl_ray.algorithms.erl.config.erl_settings`).
         layout: shapes of the actor's tensors (``operators.actor_layout``).
     """
 

@@ -5,6 +5,21 @@ and their update; torch). Config section ``erl_re2``. The learner module is impo
 first use (it needs torch).
 """
 
-from terl_ray.algorithms.erl_re2.method import ERLRe2
+from typing import Any
+
+# Imported on first use: ``erl_re2.config`` is read by ``terl_ray.algorithms.config`` without
+# loading the method (whose module reads ``RunConfig`` back from there).
+_LAZY = {"ERLRe2": "method"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["ERLRe2"]

@@ -70,7 +70,7 @@ from terl_ray.core.nets import AuthorsLayerNorm, Encoder
 from terl_ray.core.td3 import resolve_device
 
 if TYPE_CHECKING:
-    from terl_ray.core.config import ERLRe2Config
+    from terl_ray.algorithms.config import ERLRe2Config
 
 
 class _ValueNet(nn.Module):

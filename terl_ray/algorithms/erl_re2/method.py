@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
-from terl_ray.core.config import RunConfig, erl_re2_settings
+from terl_ray.algorithms.config import RunConfig, erl_re2_settings
 from terl_ray.core.envs import check_env
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.erl_re2.operators import (HeadMutationParams, head_layout, linear_init, re2_crossover,
@@ -67,7 +67,7 @@ class ERLRe2:
     """ERL-Re2's generation as a plain-Python decision maker.
 
     Args:
-        cfg: the run's config (``cfg.erl_re2``, resolved by :func:`~terl_ray.core.config.erl_re2_settings`).
+        cfg: the run's config (``cfg.erl_re2``, resolved by :func:`~terl_ray.algorithms.erl_re2.config.erl_re2_settings`).
         layout: the TD3 actor's layout (unused: a member here is a linear head, laid out by
             :func:`~terl_ray.algorithms.operators.head_layout`; kept for a uniform constructor).
     """

@@ -4,6 +4,21 @@ distillation crossover and the proximal mutation, torch; run on the members' wor
 Config section ``pderl``.
 """
 
-from terl_ray.algorithms.pderl.method import PDERL
+from typing import Any
+
+# Imported on first use: ``pderl.config`` is read by ``terl_ray.algorithms.config`` without
+# loading the method (whose module reads ``RunConfig`` back from there).
+_LAZY = {"PDERL": "method"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["PDERL"]

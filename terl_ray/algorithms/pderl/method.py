@@ -55,7 +55,7 @@ from __future__ import annotations
 import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
-from terl_ray.core.config import RunConfig, pderl_settings
+from terl_ray.algorithms.config import RunConfig, pderl_settings
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import cut_champion, digest
 from terl_ray.algorithms.pderl.plan import (distillation_memory, memory_add, memory_latest, pderl_epoch_plan,
@@ -67,7 +67,7 @@ class PDERL:
 
     Args:
         cfg: the run's config (``cfg.pderl``, per-task values resolved by
-            :func:`~terl_ray.core.config.pderl_settings`).
+            :func:`~terl_ray.algorithms.pderl.config.pderl_settings`).
         layout: shapes of the actor's tensors (``operators.actor_layout``).
     """
 

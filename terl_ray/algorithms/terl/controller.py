@@ -22,7 +22,7 @@ import numpy as np
 # ``own_best``: the exploitation-stage prose ("if P_i's fitness is greater than the
 # previous best fitness"), the episode beats i's own previous best B[i]; then
 # B[b] = max(B[b], B[i]).
-from terl_ray.core.config import COPY_RULES
+from terl_ray.algorithms.config import COPY_RULES
 
 
 @dataclass(frozen=True)
