@@ -14,12 +14,14 @@ Both are :class:`typing.Protocol` classes: a method class satisfies
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Iterable, Protocol, Sequence
+import time
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator, Protocol, Sequence, TypeVar
 
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from terl_ray.algorithms.config import RunConfig
+    from terl_ray.core.envs import EnvSpec
 
 #: One record of the event log (TERL-SPEC.md, "The event log").
 Event = dict[str, Any]
@@ -106,4 +108,52 @@ class PopulationMethod(Protocol):
     def load_state(self, st: dict, arrays: dict[str, np.ndarray]) -> None: ...
 
 
-__all__ = ["Event", "Ops", "PopulationMethod"]
+class Worker(Protocol):
+    """What a method's own work on a population member's worker may use (the mixins of
+    :mod:`terl_ray.algorithms.workers`; :class:`terl_ray.loops.individual.Individual` has
+    it all): the run's config and environment, the learner, the worker's generator, its
+    update count and timing, and two helpers."""
+
+    index: int
+    cfg: "RunConfig"
+    spec: "EnvSpec"
+    learner: Any
+    rng: np.random.Generator
+    updates_done: int
+    timing: dict[str, float]
+    _depth: int
+
+    def _check_finite(self, quantity: str, *values: Any) -> None:
+        """Raise :class:`~terl_ray.core.errors.NonFiniteError` naming ``quantity`` if a
+        value is NaN or infinite."""
+        ...
+
+    def _sample_chunks(self, num_updates: int, batch_size: int | None = None) -> Iterator[dict[str, np.ndarray]]:
+        """Batches for ``num_updates`` updates from the shared buffer, ``td3.sample_chunk``
+        at a time, seeded from the worker's generator."""
+        ...
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def busy(fn: F) -> F:
+    """Count the wall time of a worker's public verb in ``timing['busy_s']`` (outermost
+    call only: a verb calling another is counted once)."""
+
+    def wrapper(self, *args, **kwargs):
+        if self._depth:
+            return fn(self, *args, **kwargs)
+        self._depth += 1
+        t = time.perf_counter()
+        try:
+            return fn(self, *args, **kwargs)
+        finally:
+            self._depth -= 1
+            self.timing["busy_s"] += time.perf_counter() - t
+
+    wrapper.__name__, wrapper.__doc__ = fn.__name__, fn.__doc__
+    return wrapper  # type: ignore[return-value]
+
+
+__all__ = ["Event", "Ops", "PopulationMethod", "Worker", "busy"]

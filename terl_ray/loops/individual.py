@@ -1,4 +1,7 @@
-"""One individual: an environment, a test environment and a complete TD3 learner.
+"""One individual: an environment, a test environment and a complete learner (TD3's, or
+the method's: :func:`terl_ray.algorithms.workers.make_learner`), plus each method's own
+verbs (``algorithms/<method>/worker.py``, gathered in
+:class:`~terl_ray.algorithms.workers.MethodWork`).
 
 Plain Python. The Ray service wraps this class as an actor (``actors.py``); the unit
 tests and the in-process mode use it directly. The replay buffer is passed in as any
@@ -16,12 +19,13 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from terl_ray.algorithms.config import RunConfig
+from terl_ray.algorithms.interface import busy
+from terl_ray.algorithms.workers import MethodWork, make_learner
 from terl_ray.core.checkpoints import load_tensors
-from terl_ray.algorithms.config import RunConfig, actor_arch
 from terl_ray.core.errors import NonFiniteError
 from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
 from terl_ray.core.procinfo import peak_rss_mib
-from terl_ray.core.td3 import TD3Learner
 
 
 class BufferLike(Protocol):
@@ -32,24 +36,6 @@ class BufferLike(Protocol):
     def sample_many(self, num_batches: int, batch_size: int, seed: int) -> dict[str, np.ndarray]: ...
 
 
-def _busy(fn):
-    """Count the wall time of a public verb in ``timing['busy_s']`` (outermost call only)."""
-
-    def wrapper(self, *args, **kwargs):
-        if self._depth:
-            return fn(self, *args, **kwargs)
-        self._depth += 1
-        t = time.perf_counter()
-        try:
-            return fn(self, *args, **kwargs)
-        finally:
-            self._depth -= 1
-            self.timing["busy_s"] += time.perf_counter() - t
-
-    wrapper.__name__, wrapper.__doc__ = fn.__name__, fn.__doc__
-    return wrapper
-
-
 def individual_seeds(master_seed: int, index: int) -> dict[str, int]:
     """Seeds of individual ``index`` derived from the run's master seed."""
     ss = np.random.SeedSequence([int(master_seed), int(index)])
@@ -57,8 +43,11 @@ def individual_seeds(master_seed: int, index: int) -> dict[str, int]:
     return {"net": a, "env": b, "test_env": c, "rng": d}
 
 
-class Individual:
-    """An individual of the TERL population (paper, Fig. 1: actor + critic).
+class Individual(MethodWork):
+    """An individual of the TERL population (paper, Fig. 1: actor + critic), and the worker
+    of every other method's population member: its learner is the method's
+    (:func:`~terl_ray.algorithms.workers.make_learner`) and it carries each method's own
+    verbs (:class:`~terl_ray.algorithms.workers.MethodWork`).
 
     Args:
         index: position in the population.
@@ -79,18 +68,7 @@ class Individual:
         self.env = make_env(cfg.env, seeds["env"])
         self.test_env = make_env(cfg.env, seeds["test_env"])
         self.rng = np.random.default_rng(seeds["rng"])
-        if cfg.algo == "erl-re2":  # the shared encoder, heads, critic and PeVFA of ERL-Re2
-            from terl_ray.algorithms.erl_re2.learner import ERLRe2Learner
-
-            self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
-                                         cfg.td3.device, seeds["net"])
-        elif actor_arch(cfg) == "authors":  # ERL's / PDERL's authors' actor, TD3's critic
-            from terl_ray.core.erl_actor import AuthorsActorLearner
-
-            self.learner = AuthorsActorLearner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3,
-                                               seeds["net"])
-        else:
-            self.learner = TD3Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3, seeds["net"])
+        self.learner = make_learner(cfg, spec, seeds["net"])
         self.episodes = 0
         self.env_steps = 0
         self.updates_done = 0
@@ -120,7 +98,7 @@ class Individual:
             if not np.all(np.isfinite(v)):
                 raise NonFiniteError(self.index, quantity)
 
-    @_busy
+    @busy
     def evaluate(self, random_actions: bool = False, key: Any = None) -> tuple[float, int]:
         """Algorithm 2: one episode with exploration noise; every transition goes to the
         shared buffer. Returns (fitness, steps).
@@ -211,7 +189,7 @@ class Individual:
         self.env_steps += sum(len(e["rew"]) for e in episodes)
         return added
 
-    @_busy
+    @busy
     def rollout(self, episodes: int, sigma: float = 0.0, actor: np.ndarray | None = None, key: Any = None,
                 keep_obs: bool = False, max_steps: int | None = None, discount: float | None = None,
                 random_actions: bool = False) -> dict:
@@ -265,120 +243,7 @@ class Individual:
             yield self._buffer_call("sample_many", k, bs, int(self.rng.integers(0, 2**63 - 1)))
             done += k
 
-    # ----------------------------------------------------------------- PDERL
-
-    @_busy
-    def pderl_targets(self, jobs: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
-        """PDERL's imitation targets on the RL agent, which holds the critic: for each
-        (better parent, other parent, states), each state's normalised action of the parent
-        whose action Q1 values higher (:func:`~terl_ray.algorithms.pderl.operators.choose_targets`)."""
-        from terl_ray.algorithms.operators import run_actor_layout
-        from terl_ray.algorithms.pderl.operators import choose_targets
-
-        lrn = self.learner
-        if lrn.critic is None:
-            raise RuntimeError("this individual released its critic: only the RL agent chooses PDERL's targets")
-        layout, arch = run_actor_layout(self.cfg, self.spec.obs_dim, self.spec.act_dim), actor_arch(self.cfg)
-        low, high = np.asarray(self.spec.act_low, np.float32), np.asarray(self.spec.act_high, np.float32)
-        scale, bias = (high - low) / 2, (high + low) / 2
-
-        def q1_of(obs: np.ndarray, a: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                o = torch.as_tensor(np.asarray(obs, np.float32), device=lrn.device)
-                act = torch.as_tensor(a * scale + bias, device=lrn.device)
-                return lrn.critic.q1(o, act).cpu().numpy()
-
-        out = []
-        for x1, x2, states in jobs:
-            for x in (x1, x2):
-                self._check_finite("actor weights received", x)
-            out.append(choose_targets(x1, x2, layout, states, q1_of, arch))
-        return out
-
-    @_busy
-    def pderl_offspring(self, job: dict, settings: dict) -> dict:
-        """One slot of PDERL's epoch on this worker: the distillation (when ``job`` has
-        ``targets``: ``x`` is the less fit parent, ``states`` the child's memory), then the
-        proximal mutation (when it has ``mutation_states``), with numpy draws seeded by
-        ``job["seed"]`` (:mod:`terl_ray.algorithms.pderl.operators`). Returns ``{"x": the
-        new actor, "stats": what each operator did}``."""
-        from terl_ray.algorithms.operators import run_actor_layout
-        from terl_ray.algorithms.pderl.operators import distill, proximal_mutation
-
-        layout, arch = run_actor_layout(self.cfg, self.spec.obs_dim, self.spec.act_dim), actor_arch(self.cfg)
-        rng = np.random.default_rng(int(job["seed"]))
-        x = np.asarray(job["x"], np.float32)
-        self._check_finite("actor weights received", x)
-        stats: dict[str, Any] = {}
-        if "targets" in job:
-            x, stats["distillation"] = distill(x, layout, job["states"], job["targets"], rng, settings["distil_epochs"],
-                                               settings["distil_batch_size"], settings["distil_lr"], arch)
-        if "mutation_states" in job:
-            x, stats["mutation"] = proximal_mutation(x, layout, job["mutation_states"], settings["mutation_mag"], rng,
-                                                     settings["sensitivity_floor"], arch)
-        self._check_finite("actor weights", x)
-        return {"x": x, "stats": stats}
-
-    # ----------------------------------------------------------------- ERL-Re2
-
-    def re2_encoder(self) -> np.ndarray:
-        """ERL-Re2: the shared encoder's parameters as one vector (the RL agent's)."""
-        flat = self.learner.get_encoder()
-        self._check_finite("encoder weights", flat)
-        return flat
-
-    def re2_head(self) -> np.ndarray:
-        """ERL-Re2: this learner's (the RL agent's) linear head as one vector."""
-        flat = self.learner.get_head()
-        self._check_finite("actor weights", flat)
-        return flat
-
-    @_busy
-    def re2_bootstrap(self, obs: list[np.ndarray], heads: list[np.ndarray]) -> list[float]:
-        """ERL-Re2: the PeVFA's bootstrap ``min(Q1, Q2)(s, pi(s), theta)`` of each short
-        rollout's last state, for its head theta on the current encoder."""
-        vals = self.learner.pevfa_values(np.asarray(obs, np.float32), np.asarray(heads, np.float32))
-        self._check_finite("PeVFA value", vals)
-        return [float(v) for v in vals]
-
-    @_busy
-    def re2_train(self, num_updates: int, ea_heads: np.ndarray, evo_active: bool) -> int:
-        """ERL-Re2: one ``TD3.train`` call of ``num_updates`` updates (PeVFA, critic, and on
-        every other one the RL head and the shared encoder) on batches of
-        ``erl_re2.batch_size`` from the shared buffer, the EA heads fixed."""
-        heads = np.asarray(ea_heads, np.float32)
-        self._check_finite("actor weights received", heads)
-        done = 0
-        for batches in self._sample_chunks(int(num_updates), self.cfg.erl_re2.batch_size):
-            done += self.learner.updates(batches, done, heads, bool(evo_active))
-            for name, v in self.learner.last_losses.items():
-                self._check_finite(name, v)
-            self._check_finite("actor weights", self.learner.get_actor_flat())
-        self.updates_done += done
-        return done
-
-    @_busy
-    def train_shared_critic(self, members: list[np.ndarray], critic_steps: int, actor_steps: int) -> list[np.ndarray]:
-        """CEM-RL's gradient phase on this individual, the holder of the shared critic: for
-        each member in order, ``critic_steps`` critic updates then ``actor_steps`` actor
-        updates from a fresh Adam (``terl_ray.algorithms.cemrl.learner``). Returns the
-        trained members.
-
-        Raises:
-            NonFiniteError: a trained member or the critic is not finite.
-        """
-        from terl_ray.algorithms.cemrl.learner import train_members
-
-        for x in members:
-            self._check_finite("actor weights received", x)
-        out, updates = train_members(self.learner, self._sample_chunks, members, critic_steps, actor_steps)
-        for x in out:
-            self._check_finite("actor weights", x)
-        self._check_finite("critic weights", *[w.detach().cpu().numpy() for w in self.learner.critic.weights])
-        self.updates_done += updates
-        return out
-
-    @_busy
+    @busy
     def train(self, num_updates: int) -> int:
         """``num_updates`` TD3 updates on batches sampled from the shared buffer.
 
@@ -401,7 +266,7 @@ class Individual:
         self.updates_done += done
         return done
 
-    @_busy
+    @busy
     def run_slot(self, train_updates: bool, learning_starts: int, t_before: int, key: Any = None) -> dict:
         """Evaluate, then train on the same number of steps if asked and learning has
         started (one remote call per slot in the parallel schedule).
@@ -423,7 +288,7 @@ class Individual:
 
     # ----------------------------------------------------------------- tests
 
-    @_busy
+    @busy
     def test(self, episodes: int) -> list[float]:
         """Noise-free returns of ``episodes`` episodes on the separate test env
         (spec, "Reported performance"). Nothing goes to the buffer."""
@@ -442,7 +307,7 @@ class Individual:
             out.append(total)
         return out
 
-    @_busy
+    @busy
     def test_actor(self, actor: np.ndarray, episodes: int) -> list[float]:
         """:meth:`test` of the given flat actor (ERL's champion, CEM-RL's mean); this
         individual's own actor is put back afterwards."""
