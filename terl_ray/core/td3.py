@@ -2,6 +2,13 @@
 
 Two verbs, as in sfujim/TD3: :meth:`TD3Learner.act` and :meth:`TD3Learner.updates`.
 Plus the actor as one flat vector (for PSO) and the whole state (for checkpoints).
+For the learners built on this one (CEM-RL's gradient phase, the authors' actor of ERL and
+PDERL) a small public surface: the action box as device tensors (``action_scale``, ...),
+the layer views the update's functions take (``actor_layers``, ``critic_layers``, ...),
+the optimiser, polyak and bf16-shadow steps (``critic_adam_step``, ``polyak_update``,
+``refresh_shadows``, ...), :meth:`TD3Learner.rebind` and the overridable one-batch update
+:meth:`TD3Learner.update_step`; nothing outside this module reads a private attribute of
+a learner (``tests/unit/test_layout.py`` checks it).
 
 The update is TD3's, term for term: clipped target policy smoothing noise, the min of the
 twin target critics, bootstrapping stopped only by ``terminated``, critic loss
@@ -597,6 +604,134 @@ class TD3Learner:
             raise RuntimeError("td3.cuda_graphs needs torch's fused Adam (torch >= 2.3 on CUDA); "
                                "set td3.cuda_graphs: false")
 
+    # ----------------------------------------------------------------- the surface for learners built on this one
+    #
+    # What a method's own update (CEM-RL's gradient phase, :mod:`terl_ray.algorithms.cemrl.learner`)
+    # or a subclass with another actor (:mod:`terl_ray.algorithms.erl.actor`) needs of this
+    # learner, so that neither reads a private attribute. Every property returns the
+    # learner's own object (no copy): the layer views alias the parameters (or, in bf16,
+    # are the shadows :meth:`refresh_shadows` writes), and they are rebuilt, i.e. replaced,
+    # by :meth:`rebind`. A released critic (:meth:`release_critic`) leaves the critic's and
+    # the targets' critic views None.
+
+    @property
+    def action_scale(self) -> torch.Tensor:
+        """(high - low) / 2 per action dimension (max_action in sfujim/TD3), float32 on the
+        learner's device: the actor's tanh output times this, plus :attr:`action_bias`, is
+        the action; the target policy noise is scaled by it."""
+        return self._scale
+
+    @property
+    def action_bias(self) -> torch.Tensor:
+        """(high + low) / 2 per action dimension, float32 on the learner's device."""
+        return self._bias
+
+    @property
+    def action_low(self) -> torch.Tensor:
+        """The action box's lower bounds, float32 on the learner's device."""
+        return self._low
+
+    @property
+    def action_high(self) -> torch.Tensor:
+        """The action box's upper bounds, float32 on the learner's device."""
+        return self._high
+
+    @property
+    def actor_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The actor's ``nn.Linear`` layers as (W, b) pairs laid out for ``h @ W + b``
+        (W = weight.t(), (in, out)), in the products' dtype: the ``actor`` argument of
+        :func:`td3_target` (as target policy) and :func:`actor_grads`."""
+        return self._a
+
+    @property
+    def actor_weights(self) -> list[torch.Tensor]:
+        """The actor's ``nn.Linear`` weights as stored, (out, in), in the products' dtype:
+        :func:`actor_grads`' ``actor_w`` (the backward pass's products)."""
+        return self._a_w
+
+    @property
+    def actor_target_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The actor target's layers, laid out as :attr:`actor_layers`."""
+        return self._at
+
+    @property
+    def critic_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]] | None:
+        """Both critics' layers as (W (2, in, out), b (2, 1, out)) pairs; hidden layers in
+        the products' dtype, the output layer float32 (:func:`q_head`): the ``critic`` of
+        :func:`critic_grads`. None after :meth:`release_critic`."""
+        return self._c
+
+    @property
+    def critic_weights_t(self) -> list[torch.Tensor] | None:
+        """Each critic weight transposed, (2, out, in): :func:`critic_grads`' ``critic_wt``."""
+        return self._c_wt
+
+    @property
+    def critic_target_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]] | None:
+        """The critic target's layers, laid out as :attr:`critic_layers`: the ``critic_t``
+        of :func:`td3_target`."""
+        return self._ct
+
+    @property
+    def q1_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]] | None:
+        """Q1 alone (slice 0 of the critic's weights) as (W (in, out), b (out,)) pairs:
+        :func:`actor_grads`' ``q1``."""
+        return self._q1
+
+    @property
+    def q1_weights_t(self) -> list[torch.Tensor] | None:
+        """Each Q1 weight transposed, (out, in): :func:`actor_grads`' ``q1_wt``."""
+        return self._q1_wt
+
+    @property
+    def q1_action_weights_t(self) -> torch.Tensor | None:
+        """The action rows of Q1's first layer, transposed, (hidden, act_dim):
+        :func:`actor_grads`' ``q1_wa_t``."""
+        return self._q1_wa_t
+
+    def to_tensor(self, v: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """A batch array as a float32 tensor on the learner's device (a writable float32
+        numpy array is used in place, a read-only one, as Ray hands them over, copied)."""
+        return self._tensor(v)
+
+    def to_product_dtype(self, t: torch.Tensor) -> torch.Tensor:
+        """``t`` in the dtype of the update's matrix products: a bfloat16 copy in bf16,
+        ``t`` itself in float32."""
+        return self._lo(t)
+
+    def refresh_shadows(self, *groups: str) -> None:
+        """bf16: copy the float32 master weights of these groups ('critic', 'actor',
+        'targets') into the bfloat16 shadows the layer views hold (one foreach kernel);
+        call after a step that changed them and before the next product reads them.
+        float32: nothing (the views are the masters)."""
+        self._refresh(*groups)
+
+    def critic_adam_step(self, grads: list[torch.Tensor]) -> None:
+        """One Adam step of ``critic_opt`` with these gradients, in the order of
+        ``critic.parameters()`` (weights, then biases; :func:`critic_grads`' order), cast to
+        float32 first in bf16; the fused kernel on the optimiser's own state. The shadows
+        are not refreshed."""
+        self._critic_adam.step(self._f32(grads))
+
+    def actor_adam_step(self, grads: list[torch.Tensor]) -> None:
+        """One Adam step of ``actor_opt`` with these gradients, in the order of
+        ``actor.parameters()``, cast to float32 first in bf16. The shadows are not
+        refreshed."""
+        self._actor_adam.step(self._f32(grads))
+
+    def polyak_update(self) -> None:
+        """Both targets toward their networks, ``target <- target + tau (net - target)``
+        (``td3.tau``), critic and actor in one ``torch._foreach_lerp_``. The shadows are not
+        refreshed."""
+        torch._foreach_lerp_(self._tgt, self._src, self.cfg.tau)
+
+    def rebind(self) -> None:
+        """Rebuild the views above, the bf16 shadows, the Adam kernels and the polyak
+        lists from the current modules and optimisers: needed after assigning a new
+        ``actor``, ``actor_target`` or optimiser (a fresh ``actor_opt``, say), since the
+        views alias the old ones. Drops captured CUDA graphs (recaptured on use)."""
+        self._bind()
+
     # ----------------------------------------------------------------- acting
 
     @torch.no_grad()
@@ -671,12 +806,18 @@ class TD3Learner:
             self.last_losses["actor_loss"] = -sums[1] / (n * n_actor)
         return k
 
-    def _step(self, x, obs, rew, nd, next_obs, eps, dq, actor_step: bool):
+    def update_step(self, x, obs, rew, nd, next_obs, eps, dq, actor_step: bool):
         """One TD3 update on one batch, under no_grad: the critic step and, if
         ``actor_step``, the actor step and the polyak step (``x``, ``obs`` and ``next_obs`` in
         the products' dtype; each step refreshes the shadows it changed). Returns the
         sum of squared TD errors and, after an actor step, sum_b Q1 (else None), as device
-        tensors."""
+        tensors.
+
+        The one update both the eager loop and a captured CUDA graph run: a subclass with
+        another actor overrides it (:class:`terl_ray.algorithms.erl.actor.AuthorsActorLearner`).
+        Its arguments: ``x`` = [obs, act] (B, obs+act); ``rew`` (B, 1); ``nd`` = gamma (1 -
+        term) (B, 1); ``eps`` the target policy noise N(0, 1) (B, act) drawn from
+        :attr:`gen`; ``dq`` = -1/B (B, 1), the actor loss's gradient with respect to Q1."""
         cfg = self.cfg
         y = td3_target(self._at, self._ct, next_obs, rew, nd, eps, cfg.policy_noise, cfg.noise_clip,
                     self._scale, self._bias, self._low, self._high)
@@ -692,6 +833,10 @@ class TD3Learner:
         self._refresh("actor", "targets")
         return sq, qsum
 
+    def _step(self, *args, **kwargs):
+        """The old name of :meth:`update_step` (dispatches to it, overrides included)."""
+        return self.update_step(*args, **kwargs)
+
     def _run_eager(self, x, obs, next_obs, rew, nd, dq):
         """The k updates op by op. Returns (sums of the losses' terms on the device, number
         of actor steps)."""
@@ -703,7 +848,7 @@ class TD3Learner:
                                             next_obs.unbind(0)):
                 self.total_it += 1
                 eps = torch.randn((n, self.act_dim), generator=self.gen, device=self.device)
-                sq, qsum = self._step(xj, oj, rj, ndj, noj, eps, dq, self.total_it % self.cfg.policy_delay == 0)
+                sq, qsum = self.update_step(xj, oj, rj, ndj, noj, eps, dq, self.total_it % self.cfg.policy_delay == 0)
                 critic_sq.append(sq)
                 if qsum is not None:
                     actor_qs.append(qsum)
@@ -755,8 +900,8 @@ class TD3Learner:
 
     def _graph_body(self, st: _Static, dq: torch.Tensor, actor_step: bool) -> None:
         with torch.no_grad():
-            sq, qsum = self._step(self._lo(st.x), self._lo(st.obs), st.rew, st.nd, self._lo(st.next_obs), st.eps, dq,
-                                  actor_step)
+            sq, qsum = self.update_step(self._lo(st.x), self._lo(st.obs), st.rew, st.nd, self._lo(st.next_obs),
+                                        st.eps, dq, actor_step)
             self._acc[0].add_(sq)
             if qsum is not None:
                 self._acc[1].add_(qsum)
