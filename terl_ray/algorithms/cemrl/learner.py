@@ -45,27 +45,28 @@ def critic_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]])
     then polyak on the critic target only. Returns the number of updates.
 
     In ``td3.precision`` bf16 the products read the learner's bfloat16 shadows, refreshed
-    after each step as in ``TD3Learner._step``."""
+    after each step as in ``TD3Learner.update_step``."""
     cfg = learner.cfg
     tgt = [p.detach() for p in learner.critic_target.parameters()]
     src = [p.detach() for p in learner.critic.parameters()]
     done = 0
     with torch.no_grad():
-        learner._refresh("critic", "actor", "targets")
+        learner.refresh_shadows("critic", "actor", "targets")
         for batches in chunks:
-            tb = {k: learner._tensor(v) for k, v in batches.items()}
-            x = learner._lo(torch.cat([tb["obs"], tb["act"]], dim=-1))
+            tb = {k: learner.to_tensor(v) for k, v in batches.items()}
+            x = learner.to_product_dtype(torch.cat([tb["obs"], tb["act"]], dim=-1))
             nd = torch.rsub(tb["term"], 1.0).mul_(cfg.discount)
             n = x.shape[1]
-            next_obs_all = learner._lo(tb["next_obs"])
+            next_obs_all = learner.to_product_dtype(tb["next_obs"])
             for xj, rew, ndj, next_obs in zip(x.unbind(0), tb["rew"].unbind(0), nd.unbind(0), next_obs_all.unbind(0)):
                 eps = torch.randn((n, learner.act_dim), generator=learner.gen, device=learner.device)
-                y = td3_target(learner._a, learner._ct, next_obs, rew, ndj, eps, cfg.policy_noise, cfg.noise_clip,
-                            learner._scale, learner._bias, learner._low, learner._high)
-                grads, _ = critic_grads(learner._c, learner._c_wt, xj, y)
-                learner._critic_adam.step(learner._f32(grads))
+                y = td3_target(learner.actor_layers, learner.critic_target_layers, next_obs, rew, ndj, eps,
+                               cfg.policy_noise, cfg.noise_clip, learner.action_scale, learner.action_bias,
+                               learner.action_low, learner.action_high)
+                grads, _ = critic_grads(learner.critic_layers, learner.critic_weights_t, xj, y)
+                learner.critic_adam_step(grads)
                 torch._foreach_lerp_(tgt, src, cfg.tau)
-                learner._refresh("critic", "targets")
+                learner.refresh_shadows("critic", "targets")
                 done += 1
     return done
 
@@ -74,16 +75,17 @@ def actor_updates(learner: TD3Learner, chunks: Iterable[dict[str, np.ndarray]]) 
     """``Actor.update`` once per batch: an Adam step on -Q1(s, pi(s)).mean()."""
     done = 0
     with torch.no_grad():
-        learner._refresh("critic", "actor")
+        learner.refresh_shadows("critic", "actor")
         for batches in chunks:
-            obs_all = learner._lo(learner._tensor(batches["obs"]))
+            obs_all = learner.to_product_dtype(learner.to_tensor(batches["obs"]))
             n = obs_all.shape[1]
             dq = torch.full((n, 1), -1.0 / n, device=learner.device)
             for obs in obs_all.unbind(0):
-                grads, _ = actor_grads(learner._a, learner._a_w, learner._q1, learner._q1_wt, learner._q1_wa_t, obs,
-                                        dq, learner._scale, learner._bias)
-                learner._actor_adam.step(learner._f32(grads))
-                learner._refresh("actor")
+                grads, _ = actor_grads(learner.actor_layers, learner.actor_weights, learner.q1_layers,
+                                       learner.q1_weights_t, learner.q1_action_weights_t, obs, dq,
+                                       learner.action_scale, learner.action_bias)
+                learner.actor_adam_step(grads)
+                learner.refresh_shadows("actor")
                 done += 1
     return done
 
@@ -98,7 +100,7 @@ def train_members(learner: TD3Learner, sample: Callable[[int], Iterable[dict[str
     for x in members:
         learner.set_actor_flat(x)
         learner.actor_opt = make_adam(learner.actor.parameters(), learner.cfg.actor_lr, learner.device)  # fresh Adam
-        learner._bind()
+        learner.rebind()  # the layer views and Adam kernel follow the new optimiser
         updates += critic_updates(learner, sample(int(critic_steps)))
         updates += actor_updates(learner, sample(int(actor_steps)))
         out.append(learner.get_actor_flat())
