@@ -65,11 +65,11 @@ def actor_layout(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]) -> lis
 def run_actor_layout(cfg: Any, obs_dim: int, act_dim: int) -> list[tuple[int, ...]]:
     """The layout of a run's actors: TD3's (:func:`actor_layout` on ``td3.hidden_sizes``),
     or for ``erl.actor`` / ``pderl.actor: authors`` the authors' 128-128 LayerNorm actor
-    (:func:`terl_ray.core.erl_actor.authors_layout`)."""
+    (:func:`terl_ray.core.nets.authors_layout`)."""
     from terl_ray.core.config import actor_arch
 
     if actor_arch(cfg) == "authors":
-        from terl_ray.core.erl_actor import authors_layout
+        from terl_ray.core.nets import authors_layout
 
         return authors_layout(obs_dim, act_dim)
     return actor_layout(obs_dim, act_dim, cfg.td3.hidden_sizes)

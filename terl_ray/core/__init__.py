@@ -7,8 +7,9 @@ CLI module (the import contracts in pyproject.toml).
   resources), validation with errors that name the fix, YAML, ``--set`` items;
 - :mod:`.envs`: supported environments, space checks, seeding;
 - :mod:`.td3`: ``TD3Learner`` (the learner of every method here but ERL-Re2) and its
-  kernels, actor weights as one vector; :mod:`.erl_actor`: the authors' LayerNorm actor
-  ERL and PDERL may use; :mod:`.nets`: the encoder of ERL-Re2's learner and its policy files;
+  kernels, actor weights as one vector; :mod:`.nets`: the encoder of ERL-Re2's learner and
+  its policy files, and the authors' LayerNorm actor network ERL and PDERL may use (its
+  learner is :mod:`terl_ray.algorithms.erl.actor`);
 - :mod:`.buffer`: the shared replay buffer (numpy ring, idempotent episode insertion);
 - :mod:`.checkpoints`: checkpoint folders (write, list, manifests, verify, choose on resume);
 - :mod:`.outputs`: the event log and the run folder's files (tests.csv, summary, plots,

@@ -13,7 +13,7 @@ its RL agent in the last test (its champion between tests). Every method's actor
 TD3 MLP (``arch`` "mlp") except ERL-Re2's, the shared encoder plus a linear head
 (``arch`` "encoder_head", :mod:`terl_ray.algorithms.erl_re2.learner`), and ERL's / PDERL's with
 ``actor: authors``, the authors' 128-128 LayerNorm tanh actor (``arch`` "authors",
-:mod:`terl_ray.core.erl_actor`).
+:class:`terl_ray.core.nets.AuthorsActor`).
 
 A file is ``torch.save`` of plain data (ints, floats, strings, lists, a dict of float32
 tensors), so ``torch.load(..., weights_only=True)`` reads it: no pickled code runs.
@@ -37,7 +37,7 @@ FORMAT = "terl_ray.core.policy/1"
 #: ERL-Re2's encoder + head files: a format of their own, so that a terl_ray from before
 #: them refuses such a file in one line instead of failing to load it as an MLP.
 FORMAT_ENCODER_HEAD = "terl_ray.core.policy/2"
-#: ERL's / PDERL's authors' actor (``actor: authors``, :mod:`terl_ray.core.erl_actor`): a
+#: ERL's / PDERL's authors' actor (``actor: authors``, :class:`terl_ray.core.nets.AuthorsActor`): a
 #: format of its own for the same reason.
 FORMAT_AUTHORS = "terl_ray.core.policy/3"
 FORMATS = (FORMAT, FORMAT_ENCODER_HEAD, FORMAT_AUTHORS)
@@ -127,7 +127,7 @@ def authors_actor_module(obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]
     stays as it was; the weights are replaced next)."""
     import torch
 
-    from terl_ray.core.erl_actor import AuthorsActor
+    from terl_ray.core.nets import AuthorsActor
 
     with torch.random.fork_rng(devices=[]):
         return AuthorsActor(int(obs_dim), int(act_dim), scale, bias, [int(h) for h in hidden_sizes])
@@ -194,7 +194,7 @@ def run_policy_record(cfg: Any, spec: Any, flat: np.ndarray, **meta: Any) -> dic
         shape: dict[str, Any] = {"hidden_sizes": cfg.erl_re2.encoder_sizes, "arch": "encoder_head",
                                  "layer_norm": cfg.erl_re2.layer_norm}
     elif actor_arch(cfg) == "authors":
-        from terl_ray.core.erl_actor import AUTHORS_HIDDEN
+        from terl_ray.core.nets import AUTHORS_HIDDEN
 
         shape = {"hidden_sizes": AUTHORS_HIDDEN, "arch": "authors"}
     else:

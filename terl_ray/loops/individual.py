@@ -85,7 +85,7 @@ class Individual:
             self.learner = ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2,
                                          cfg.td3.device, seeds["net"])
         elif actor_arch(cfg) == "authors":  # ERL's / PDERL's authors' actor, TD3's critic
-            from terl_ray.core.erl_actor import AuthorsActorLearner
+            from terl_ray.algorithms.erl.actor import AuthorsActorLearner
 
             self.learner = AuthorsActorLearner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3,
                                                seeds["net"])

@@ -1,5 +1,5 @@
 """erl.actor / pderl.actor 'authors': the authors' 128-128 tanh actor with their LayerNorm
-(terl_ray.core.erl_actor), on TD3's critic: shapes, the forward pass against an
+(terl_ray.core.nets, its learner terl_ray.algorithms.erl.actor), on TD3's critic: shapes, the forward pass against an
 independent numpy computation, the learner's update, the flat-vector operators, a
 generation loop replayed by the checker, checkpoint resume, policy files, validation."""
 
@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from terl_ray.core.config import ConfigError, TD3Config, erl_settings, run_config
-from terl_ray.core.erl_actor import AUTHORS_HIDDEN, AuthorsActor, AuthorsActorLearner, authors_layout, authors_normalised
+from terl_ray.algorithms.erl.actor import AuthorsActorLearner
+from terl_ray.core.nets import AUTHORS_HIDDEN, AuthorsActor, authors_layout, authors_normalised
 from terl_ray.core.td3 import TD3Learner
 
 OBS, ACT = 3, 1

@@ -31,7 +31,7 @@ Differences from the authors' code (also in the README):
   noise ``erl.rl_sigma``) instead of their DDPG (128-128 tanh with layer norm, OU noise,
   lr 5e-5 / 5e-4, tau 0.001, batch 128); the EA actors have the RL actor's architecture,
   so the RL actor can be injected (``erl.actor: authors`` gives them all the authors'
-  128-128 tanh actor with LayerNorm, :mod:`terl_ray.core.erl_actor`, on TD3's critic);
+  128-128 tanh actor with LayerNorm, :mod:`terl_ray.algorithms.erl.actor`, on TD3's critic);
 - the learning threshold is ``td3.learning_starts`` (theirs: 5 x batch size = 640);
 - the champion that is tested is the fittest actor of the last generation, by the
   project's protocol (every ``terl.test_every`` steps, ``terl.test_episodes`` episodes);

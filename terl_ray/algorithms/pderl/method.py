@@ -40,7 +40,7 @@ Differences from the authors' code (also in docs/erl-family.md):
 
 - the RL learner is our TD3 (256-256 ReLU, TERL's TD3 settings, Gaussian exploration
   noise ``pderl.rl_sigma``) instead of their DDPG (128-128 tanh with layer norm, OU noise;
-  ``pderl.actor: authors`` gives every actor their architecture, :mod:`terl_ray.core.erl_actor`);
+  ``pderl.actor: authors`` gives every actor their architecture, :mod:`terl_ray.algorithms.erl.actor`);
   the critic that picks the imitation targets is TD3's Q1;
 - the learning threshold is ``td3.learning_starts`` (theirs: 5 x batch size = 640);
 - the champion is tested by the project's protocol, not 5 episodes per generation;

@@ -4,7 +4,7 @@
 and ``SSNE.proximal_mutate``, ``core/ddpg.py`` ``GeneticAgent.update_parameters`` (the
 imitation step). Everything here takes flat float32 vectors in ``terl_ray.core.td3.Actor``'s
 layout (:func:`terl_ray.algorithms.operators.actor_layout`), or with ``arch`` 'authors' in
-the authors' LayerNorm actor's (:mod:`terl_ray.core.erl_actor`; LayerNorm's gamma and beta
+the authors' LayerNorm actor's (:class:`terl_ray.core.nets.AuthorsActor`; LayerNorm's gamma and beta
 are 1-D, so the proximal mutation leaves them as it leaves the biases, as the authors'
 genome excludes them), numpy arrays of states and a
 ``numpy.random.Generator`` (or a seed), and returns new arrays; no Ray, no learner. Each
@@ -52,9 +52,9 @@ def _flat(params: Sequence[torch.Tensor]) -> np.ndarray:
 def normalised_policy(params: Sequence[torch.Tensor], obs: torch.Tensor, arch: str = "td3") -> torch.Tensor:
     """``tanh`` of the actor's MLP (ReLU between layers), before scaling to the action box:
     ``terl_ray.core.td3.Actor`` without its last ``* scale + bias``. ``arch`` 'authors':
-    the authors' LayerNorm tanh actor (:func:`terl_ray.core.erl_actor.authors_normalised`)."""
+    the authors' LayerNorm tanh actor (:func:`terl_ray.core.nets.authors_normalised`)."""
     if arch == "authors":
-        from terl_ray.core.erl_actor import authors_normalised
+        from terl_ray.core.nets import authors_normalised
 
         return authors_normalised(params, obs)
     h = obs
