@@ -30,7 +30,7 @@ def actor_shape(cfg: "RunConfig") -> dict[str, Any]:
         return {"hidden_sizes": cfg.erl_re2.encoder_sizes, "arch": "encoder_head",
                 "layer_norm": cfg.erl_re2.layer_norm}
     if actor_arch(cfg) == "authors":
-        from terl_ray.core.erl_actor import AUTHORS_HIDDEN
+        from terl_ray.core.nets import AUTHORS_HIDDEN
 
         return {"hidden_sizes": AUTHORS_HIDDEN, "arch": "authors"}
     return {"hidden_sizes": cfg.td3.hidden_sizes}

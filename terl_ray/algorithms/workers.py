@@ -31,7 +31,7 @@ def make_learner(cfg: "RunConfig", spec: "EnvSpec", seed: int) -> Any:
         return ERLRe2Learner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.erl_re2, cfg.td3.device,
                              seed)
     if actor_arch(cfg) == "authors":
-        from terl_ray.core.erl_actor import AuthorsActorLearner
+        from terl_ray.algorithms.erl.actor import AuthorsActorLearner
 
         return AuthorsActorLearner(spec.obs_dim, spec.act_dim, spec.act_low, spec.act_high, cfg.td3, seed)
     from terl_ray.core.td3 import TD3Learner
