@@ -137,6 +137,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     if cfg.algo == "erl-re2" and t.random_steps:
         fail("td3.random_steps", t.random_steps, "use 0 with algo 'erl-re2': its RL agent takes uniform random "
               "actions for its first td3.learning_starts steps itself (the authors' init_steps)")
+    if actor_arch(cfg) == "authors" and t.precision == "bf16":
+        fail("td3.precision", t.precision, f"{cfg.algo}.actor 'authors' trains in float32 only (its update has no "
+             "bf16 path): set td3.precision: float32 ('auto' is float32 for it)")
     if actor_arch(cfg) == "authors" and t.cuda_graphs:
         fail("td3.cuda_graphs", t.cuda_graphs, f"{cfg.algo}.actor 'authors' runs eagerly: set td3.cuda_graphs: false")
     if cfg.algo in GENERATION_ALGOS and t.random_steps:

@@ -45,6 +45,16 @@ def numpy_actor(flat: np.ndarray, obs: np.ndarray, hidden=AUTHORS_HIDDEN) -> np.
     return np.tanh(h @ w.T + bias) * 2.0
 
 
+def test_auto_precision_is_float32_for_the_authors_actor():
+    # Its update has no bf16 path: 'auto' (bf16 on an AMX CPU) must not pick bf16 for it, and
+    # an explicit bf16 is refused before any work (it failed at the first update before).
+    lrn = AuthorsActorLearner(OBS, ACT, [-2.0], [2.0], TD3Config(precision="auto"), 0)
+    assert lrn.cfg.precision == "float32"
+    assert run_config({"algo": "erl", "erl": {"actor": "authors"}, "td3": {"precision": "auto"}}).td3.precision == "auto"
+    with pytest.raises(ValueError, match="trains in float32 only"):
+        AuthorsActorLearner(OBS, ACT, [-2.0], [2.0], TD3Config(precision="bf16"), 0)
+
+
 def test_shapes_and_forward_pass():
     m = AuthorsActor(OBS, ACT, (HIGH - LOW) / 2, (HIGH + LOW) / 2)
     assert [tuple(p.shape) for p in m.parameters()] == authors_layout(OBS, ACT)
@@ -190,7 +200,9 @@ def test_erl_runs_replays_and_resumes_with_the_authors_actor(tmp_path):
 
 @pytest.mark.parametrize("over,field", [({"erl.actor": "lstm"}, "erl.actor"), ({"pderl.actor": "TD3"}, "pderl.actor"),
                                         ({"algo": "erl", "erl.actor": "authors", "td3.cuda_graphs": True,
-                                          "td3.device": "cuda"}, "td3.cuda_graphs")])
+                                          "td3.device": "cuda"}, "td3.cuda_graphs"),
+                                        ({"algo": "pderl", "pderl.actor": "authors", "td3.precision": "bf16"},
+                                         "td3.precision")])
 def test_validation_names_the_field(over, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.") + " = .* is invalid") as err:
         run_config({}, **over)

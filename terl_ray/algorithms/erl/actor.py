@@ -19,6 +19,7 @@ polyak steps, the overridable ``update_step``), no private attribute.
 
 from __future__ import annotations
 
+from dataclasses import is_dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -42,6 +43,12 @@ class AuthorsActorLearner(TD3Learner):
         if bool(getattr(cfg, "cuda_graphs", False)):
             raise ValueError("the authors' actor (erl.actor / pderl.actor: authors) runs eagerly: "
                              "set td3.cuda_graphs: false")
+        precision = getattr(cfg, "precision", "float32")
+        if precision == "bf16":
+            raise ValueError("the authors' actor (erl.actor / pderl.actor: authors) trains in float32 only: "
+                             "set td3.precision: float32")
+        if precision == "auto":  # its update has no bf16 path: 'auto' is float32 here
+            cfg = replace(cfg, precision="float32") if is_dataclass(cfg) else cfg
         super().__init__(obs_dim, act_dim, act_low, act_high, cfg, seed)
         low, high = np.asarray(act_low, np.float32), np.asarray(act_high, np.float32)
         with torch.random.fork_rng(devices=[]):
