@@ -172,7 +172,7 @@ def train(
         "erl": erl, "cemrl": cemrl, "pderl": pderl, "erl_re2": erl_re2,
     })
     cfg = apply_algo(cfg, schedule_given)
-    check_env(cfg.env)
+    spec = check_env(cfg.env)
     check_precision(cfg)
     if progress is not None and not callable(progress):
         raise ConfigError(f"progress = {progress!r} is invalid: give a function progress(t, metrics), or None")
@@ -200,7 +200,7 @@ def train(
                     m = metrics_of_test(e, seen)
                     progress(m.pop("t"), m)
 
-    summary = execute(Prepared(cfg, run_dir, None, 0), progress="bar" if sys.stderr.isatty() else "lines",
+    summary = execute(Prepared(cfg, run_dir, None, 0, spec=spec), progress="bar" if sys.stderr.isatty() else "lines",
                       on_events=on_events, local=local, quiet=not verbose)
     if summary is None:
         raise KeyboardInterrupt(f"the run was stopped; it wrote a checkpoint and policy.pt in {run_dir}; "

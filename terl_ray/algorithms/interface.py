@@ -74,7 +74,8 @@ class Ops(Protocol):
 class PopulationMethod(Protocol):
     """A population method as the generation loop drives it.
 
-    Constructed as ``cls(cfg, layout)`` (``layout``: the shapes of the actor's tensors);
+    Constructed as ``cls(cfg, layout, spec)`` (``layout``: the shapes of the actor's
+    tensors; ``spec``: the run's resolved :class:`~terl_ray.core.envs.EnvSpec`, or None);
     may also offer ``also_tested() -> [(what, individual)]``: more individuals the loop
     tests beside the deployed actor (ERL's and PDERL's RL agent).
     """

@@ -102,15 +102,17 @@ def check_env(env_id: str) -> EnvSpec:
         env.close()
 
 
-def make_env(env_id: str, seed: int, render_mode: str | None = None) -> gym.Env:
+def make_env(env_id: str, seed: int, render_mode: str | None = None, spec: EnvSpec | None = None) -> gym.Env:
     """A checked environment whose RNG is seeded once with ``seed``.
 
     Later resets pass no seed, so the episode stream continues from the env's own
     generator (whose state the checkpoints save, see :func:`env_rng_state`).
     ``render_mode`` (e.g. ``"rgb_array"``, for ``python -m terl_ray.play --video``)
-    changes what ``render()`` gives, never the episodes.
+    changes what ``render()`` gives, never the episodes. ``spec``: the run's resolved
+    :class:`EnvSpec` of ``env_id`` (:func:`check_env`'s), so the id is not checked again.
     """
-    check_env(env_id)
+    if spec is None or spec.env_id != env_id:
+        check_env(env_id)
     env = _make_raw(env_id, **({"render_mode": render_mode} if render_mode else {}))
     env.reset(seed=int(seed))
     env.action_space.seed(int(seed))

@@ -30,7 +30,7 @@ from terl_ray.core.checkpoints import (CHECKPOINT_PREFIX, begin_checkpoint, comm
 from terl_ray.algorithms.terl import TwoStageController, outcome_event, pso_population
 from terl_ray.algorithms.config import RunConfig
 from terl_ray.core.config import to_dict
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.errors import BufferLostError, NonFiniteError
 from terl_ray.loops.individual import Individual
 from terl_ray.core.policy import BestTest
@@ -68,11 +68,11 @@ class _Done:
 class LocalPopulation:
     """Individuals and the buffer as objects in this process (tests, debugging)."""
 
-    def __init__(self, cfg: RunConfig):
+    def __init__(self, cfg: RunConfig, spec: EnvSpec | None = None):
         self.cfg = cfg
-        spec = check_env(cfg.env)
+        spec = spec if spec is not None else check_env(cfg.env)
         self.buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, cfg.td3.buffer_capacity)
-        self.individuals = [Individual(i, cfg, self.buffer) for i in range(cfg.terl.pop_size)]
+        self.individuals = [Individual(i, cfg, self.buffer, spec) for i in range(cfg.terl.pop_size)]
         self.n = len(self.individuals)
 
     def submit(self, target: int | str, method: str, *args: Any) -> _Done:
@@ -106,9 +106,11 @@ class Coordinator:
         cfg: validated run config.
         population: in-process or Ray population.
         sinks: callables receiving every event as it is emitted.
+        spec: the run's resolved environment (None: resolved here from ``cfg.env``).
     """
 
-    def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()):
+    def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = (),
+                 spec: EnvSpec | None = None):
         self.cfg = cfg
         self.pop = population
         self.sinks = list(sinks)
@@ -132,7 +134,7 @@ class Coordinator:
         self.elapsed_before = 0.0
         self._t0 = time.perf_counter()
         self.b_threads: int | None = None  # torch threads of b in stage 2 (give_cpus_to)
-        self.max_episode_steps = check_env(cfg.env).max_episode_steps
+        self.max_episode_steps = (spec if spec is not None else check_env(cfg.env)).max_episode_steps
         # active_s: inside run_iteration / finish / checkpoint; wait_s: blocked in gather.
         self.timing = {"active_s": 0.0, "wait_s": 0.0}
         self._pending: list[Event] = []  # emitted at the start of the next iteration

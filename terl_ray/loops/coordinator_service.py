@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 from terl_ray.algorithms.config import RunConfig
 from terl_ray.loops.coordinator import Event, Population
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.loops.generations import make_driver
 
 
@@ -48,15 +48,15 @@ class CoordinatorService:
     """
 
     def __init__(self, cfg: RunConfig, population: Population, run_dir: str | Path,
-                 resume_from: str | Path | None = None, sinks: Sequence[Any] = ()):
+                 resume_from: str | Path | None = None, sinks: Sequence[Any] = (), spec: EnvSpec | None = None):
         from terl_ray.core.outputs import EventLog
 
         self.cfg = cfg
         self.run_dir = str(run_dir)
-        self.spec = check_env(cfg.env)
+        self.spec = spec if spec is not None else check_env(cfg.env)
         self.pop = population
         self.log = EventLog(Path(run_dir) / "events.jsonl")
-        self.coord = make_driver(cfg, population, sinks=[self.log, *sinks])
+        self.coord = make_driver(cfg, population, sinks=[self.log, *sinks], spec=self.spec)
         self._best_written = 0
         if resume_from is not None:
             self.coord.load_checkpoint(resume_from)

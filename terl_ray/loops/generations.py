@@ -70,7 +70,7 @@ from terl_ray.algorithms.config import RunConfig
 from terl_ray.core.config import to_dict
 from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
                           commit_checkpoint, load_population, save_population)
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.errors import BudgetReached, BufferLostError, NonFiniteError
 from terl_ray.core.policy import BestTest
 
@@ -244,7 +244,8 @@ class GenerationLoop:
         sinks: callables receiving every event as it is emitted.
     """
 
-    def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()):
+    def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = (),
+                 spec: EnvSpec | None = None):
         if not is_generation_algo(cfg):
             raise ValueError(f"algo {cfg.algo!r} is not a population method of the generation loop")
         self.cfg = cfg
@@ -252,9 +253,9 @@ class GenerationLoop:
         self.sinks = list(sinks)
         if population.n != population_size(cfg):
             raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
-        spec = check_env(cfg.env)
+        spec = spec if spec is not None else check_env(cfg.env)
         cls = method(cfg.algo).method_class()
-        self.method: PopulationMethod = cls(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim))
+        self.method: PopulationMethod = cls(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim), spec)
         self.ops = Ops(self)
         self.max_episode_steps = spec.max_episode_steps
         self.last_episode_steps: int | None = None  # of the last episode run one at a time
@@ -504,11 +505,13 @@ class GenerationLoop:
                 "done": self.done, "stopped": self.stopped}
 
 
-def make_driver(cfg: RunConfig, population: Population, sinks: Iterable[Sink] = ()) -> Coordinator | GenerationLoop:
-    """The driver of a run: TERL's coordinator (terl, td3) or the generation loop."""
+def make_driver(cfg: RunConfig, population: Population, sinks: Iterable[Sink] = (),
+                spec: EnvSpec | None = None) -> Coordinator | GenerationLoop:
+    """The driver of a run: TERL's coordinator (terl, td3) or the generation loop (``spec``:
+    the run's resolved environment, None: resolved from ``cfg.env``)."""
     if is_generation_algo(cfg):
-        return GenerationLoop(cfg, population, sinks)
-    return Coordinator(cfg, population, sinks)
+        return GenerationLoop(cfg, population, sinks, spec)
+    return Coordinator(cfg, population, sinks, spec)
 
 
 def run_generations_local(cfg: RunConfig, sinks: Iterable[Sink] = (), until_t: int | None = None,

@@ -24,7 +24,7 @@ from terl_ray.algorithms.interface import busy
 from terl_ray.algorithms.workers import MethodWork, make_learner
 from terl_ray.core.checkpoints import load_tensors
 from terl_ray.core.errors import NonFiniteError
-from terl_ray.core.envs import check_env, env_rng_state, make_env, set_env_rng_state
+from terl_ray.core.envs import EnvSpec, check_env, env_rng_state, make_env, set_env_rng_state
 from terl_ray.core.procinfo import peak_rss_mib
 
 
@@ -53,20 +53,21 @@ class Individual(MethodWork):
         index: position in the population.
         cfg: the run's config.
         buffer: the shared replay buffer (or a client of it).
+        spec: the run's resolved environment (None: resolved here from ``cfg.env``).
         total_steps_before: environment steps the whole run had taken before this
             individual's first evaluation; only used for ``td3.random_steps``.
     """
 
-    def __init__(self, index: int, cfg: RunConfig, buffer: BufferLike | None = None):
+    def __init__(self, index: int, cfg: RunConfig, buffer: BufferLike | None = None, spec: EnvSpec | None = None):
         self.index = int(index)
         self.cfg = cfg
         self.buffer = buffer
         torch.set_num_threads(cfg.td3.torch_threads)
-        spec = check_env(cfg.env)
+        spec = spec if spec is not None else check_env(cfg.env)
         self.spec = spec
         seeds = individual_seeds(cfg.seed, index)
-        self.env = make_env(cfg.env, seeds["env"])
-        self.test_env = make_env(cfg.env, seeds["test_env"])
+        self.env = make_env(cfg.env, seeds["env"], spec=spec)
+        self.test_env = make_env(cfg.env, seeds["test_env"], spec=spec)
         self.rng = np.random.default_rng(seeds["rng"])
         self.learner = make_learner(cfg, spec, seeds["net"])
         self.episodes = 0

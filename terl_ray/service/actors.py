@@ -26,7 +26,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from terl_ray.service.buffer_actor import BufferActor
 from terl_ray.algorithms.config import RunConfig
 from terl_ray.loops.coordinator_service import CoordinatorService, precisions_of
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.errors import BufferLostError
 from terl_ray.loops.individual import Individual
 from terl_ray.core.procinfo import peak_rss_mib
@@ -117,8 +117,10 @@ class RayPopulation:
     #: the run (it can then be continued with --resume).
     reschedule_timeout_s = 1800.0
 
-    def __init__(self, cfg: RunConfig, buffer: Any, scheduling: Any | None = None, max_restores: int = 20):
+    def __init__(self, cfg: RunConfig, buffer: Any, scheduling: Any | None = None, max_restores: int = 20,
+                 spec: EnvSpec | None = None):
         self.cfg = cfg
+        self.spec = spec  # passed to every individual (None: each resolves cfg.env itself)
         self.n = cfg.terl.pop_size
         self.buffer = buffer
         self.cpus = individual_cpus(cfg, in_placement_group=scheduling is not None)
@@ -139,7 +141,7 @@ class RayPopulation:
         # a Ray run computes exactly what the in-process run computes.
         return IndividualActor.options(
             num_cpus=self.cpus if cpus is None else cpus, num_gpus=self.gpus, scheduling_strategy=self.scheduling
-        ).remote(i, self.cfg, BufferClient(self.buffer))
+        ).remote(i, self.cfg, BufferClient(self.buffer), self.spec)
 
     # ------------------------------------------------------------------ Population
 
@@ -365,8 +367,8 @@ class CoordinatorActor(CoordinatorService):
     """
 
     def __init__(self, cfg: RunConfig, run_dir: str, resume_from: str | None = None,
-                 scheduling: Any | None = None, sinks: Sequence[Any] = ()):
-        spec = check_env(cfg.env)
+                 scheduling: Any | None = None, sinks: Sequence[Any] = (), spec: EnvSpec | None = None):
+        spec = spec if spec is not None else check_env(cfg.env)
         # The buffer lives on the coordinator's node: losing a worker cannot take it down.
         # (Inside a Tune trial, `scheduling` is the trial's placement group instead.)
         self.buffer = BufferActor.options(
@@ -375,8 +377,8 @@ class CoordinatorActor(CoordinatorService):
         # The population is counted by generations.population_config (ERL: k + 1 actors).
         from terl_ray.loops.generations import population_config
 
-        super().__init__(cfg, RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling), run_dir,
-                         resume_from=resume_from, sinks=sinks)
+        super().__init__(cfg, RayPopulation(population_config(cfg), self.buffer, scheduling=scheduling, spec=spec),
+                         run_dir, resume_from=resume_from, sinks=sinks, spec=spec)
         self._t0 = time.perf_counter()
 
     def perf(self) -> dict:
@@ -406,9 +408,9 @@ class CoordinatorActor(CoordinatorService):
 
 
 def start_coordinator(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | None = None,
-                      scheduling: Any | None = None, sinks: Sequence[Any] = ()) -> Any:
+                      scheduling: Any | None = None, sinks: Sequence[Any] = (), spec: EnvSpec | None = None) -> Any:
     """Create the coordinator actor on this node (it then creates buffer and population);
     it appends the run's events to ``run_dir/events.jsonl``."""
     return CoordinatorActor.options(num_cpus=0, scheduling_strategy=scheduling or this_node_strategy()).remote(
-        cfg, str(run_dir), None if resume_from is None else str(resume_from), scheduling, list(sinks)
+        cfg, str(run_dir), None if resume_from is None else str(resume_from), scheduling, list(sinks), spec
     )

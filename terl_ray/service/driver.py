@@ -23,7 +23,7 @@ from typing import Any
 from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.algorithms.config import RunConfig, run_config
 from terl_ray.core.config import ConfigError, to_dict
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.outputs import default_out
 from terl_ray.core.progress import DEFAULT_EVERY_S
 
@@ -93,8 +93,11 @@ class Prepared:
     """Everything checked and decided before Ray starts."""
 
     def __init__(self, cfg: RunConfig, run_dir: Path, resume_from: Path | None, kept_events: int,
-                 damaged: list | None = None, notes: list[str] | None = None):
+                 damaged: list | None = None, notes: list[str] | None = None, spec: EnvSpec | None = None):
         self.cfg, self.run_dir, self.resume_from, self.kept_events = cfg, run_dir, resume_from, kept_events
+        #: The run's environment, resolved once (check_env) and passed down to every layer
+        #: (None: execute resolves it).
+        self.spec = spec
         #: Newer checkpoints found damaged on --resume, (folder, reason): set aside by execute.
         self.damaged = list(damaged or [])
         #: Lines execute prints before it resumes (damage found, steps redone).
@@ -131,7 +134,7 @@ def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> 
     cfg = checkpoint_config(ckpt, RunConfig)
     if sets:
         cfg = run_config(to_dict(cfg), **sets)
-    check_env(cfg.env)
+    spec = check_env(cfg.env)
     check_precision(cfg)
     st = json.loads((ckpt / "coordinator.json").read_text())
     kept = st["num_events"]
@@ -139,7 +142,7 @@ def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> 
     redone = steps_redone(run_dir, ckpt, step_of(ckpt))
     if choice.damaged:
         notes.append(f"resuming from the older checkpoint {ckpt.name} instead: {redone} steps since it are redone")
-    prep = Prepared(cfg, run_dir, ckpt, kept, damaged=choice.damaged, notes=notes)
+    prep = Prepared(cfg, run_dir, ckpt, kept, damaged=choice.damaged, notes=notes, spec=spec)
     prep.redone = redone
     return prep
 
@@ -148,10 +151,10 @@ def prepare_new(cfg: RunConfig, out: Path | None) -> Prepared:
     """A new run of the validated ``cfg`` checked before Ray starts: its environment, its
     precision on this machine, and a fresh run folder (``out``, else
     :func:`~terl_ray.core.outputs.default_out`). Raises ConfigError."""
-    check_env(cfg.env)
+    spec = check_env(cfg.env)
     check_precision(cfg)
     run_dir = new_run_dir(out if out is not None else default_out(cfg))
-    return Prepared(cfg, run_dir, None, 0)
+    return Prepared(cfg, run_dir, None, 0, spec=spec)
 
 
 def check_precision(cfg: RunConfig) -> None:
@@ -225,6 +228,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     if mode not in ("bar", "lines", "off"):
         raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
     cfg, run_dir = prep.cfg, prep.run_dir
+    spec = prep.spec if prep.spec is not None else check_env(cfg.env)  # resolved once, passed down
     events_path = run_dir / "events.jsonl"
     if prep.resume_from is not None:
         from terl_ray.core.checkpoints import set_aside
@@ -246,8 +250,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
         from terl_ray.loops.generations import population_config
 
         # population_config: a population method's own number of individuals (TERL's cfg as is)
-        service = CoordinatorService(cfg, LocalPopulation(population_config(cfg)), run_dir, prep.resume_from,
-                                     coordinator_sinks)
+        service = CoordinatorService(cfg, LocalPopulation(population_config(cfg), spec), run_dir, prep.resume_from,
+                                     coordinator_sinks, spec=spec)
 
         def call(method: str) -> Any:
             return getattr(service, method)()
@@ -256,7 +260,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
 
         from terl_ray.service.actors import start_coordinator
 
-        coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks)
+        coord = start_coordinator(cfg, run_dir, prep.resume_from, scheduling, coordinator_sinks, spec)
 
         def call(method: str) -> Any:
             return ray.get(getattr(coord, method).remote())

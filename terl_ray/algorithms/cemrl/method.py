@@ -73,7 +73,7 @@ class CEMRL:
 
     name = "cemrl"
 
-    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]]):
+    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]], spec: EnvSpec | None = None):
         self.cfg = cfg
         self.settings = cemrl_settings(cfg)
         s = self.settings

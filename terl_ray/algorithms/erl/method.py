@@ -61,7 +61,7 @@ class ERL:
 
     name = "erl"
 
-    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]]):
+    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]], spec: EnvSpec | None = None):
         self.cfg = cfg
         self.settings = erl_settings(cfg)
         s = self.settings

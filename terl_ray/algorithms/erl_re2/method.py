@@ -55,7 +55,7 @@ import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.algorithms.config import RunConfig, erl_re2_settings
-from terl_ray.core.envs import check_env
+from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.erl_re2.operators import (HeadMutationParams, head_layout, linear_init, re2_crossover,
                                                    re2_mutate)
@@ -74,13 +74,13 @@ class ERLRe2:
 
     name = "erl-re2"
 
-    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]]):
+    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]], spec: EnvSpec | None = None):
         self.cfg = cfg
         self.settings = erl_re2_settings(cfg)
         s = self.settings
         self.k = int(s["pop_size"])
         self.rl = self.k
-        spec = check_env(cfg.env)
+        spec = spec if spec is not None else check_env(cfg.env)
         self.act_dim, self.embed_dim = int(spec.act_dim), int(s["encoder_sizes"][-1])
         self.layout = head_layout(self.embed_dim, self.act_dim)
         self.mutation = HeadMutationParams(strength=s["mut_strength"], frac=s["frac"],

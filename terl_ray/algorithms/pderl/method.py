@@ -73,7 +73,7 @@ class PDERL:
 
     name = "pderl"
 
-    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]]):
+    def __init__(self, cfg: RunConfig, layout: list[tuple[int, ...]], spec: EnvSpec | None = None):
         self.cfg = cfg
         self.settings = pderl_settings(cfg)
         self.k = int(self.settings["pop_size"])
