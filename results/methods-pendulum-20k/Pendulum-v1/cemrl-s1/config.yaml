@@ -37,6 +37,7 @@ terl:
   sigma: 0.1
   test_every: 5000
   test_episodes: 5
+  copy_rule: population_best
 resources:
   cpus_per_individual: null
   gpus_per_individual: 0.0
@@ -76,6 +77,7 @@ erl:
   reset_prob: 0.05
   weight_clamp: 1000000.0
   rl_sigma: 0.1
+  actor: td3
 cemrl:
   pop_size: 10
   n_grad: null
@@ -103,6 +105,7 @@ pderl:
   distil_batch_size: 128
   distil_lr: 0.001
   rl_sigma: 0.1
+  actor: td3
 erl_re2:
   pop_size: 5
   elite_fraction: 0.2
