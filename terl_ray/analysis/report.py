@@ -193,6 +193,12 @@ def label(variant: str) -> str:
     return _LABELS.get(variant, f"TERL ({variant})" if variant.startswith("ratio=") else variant.upper())
 
 
+def is_recorded_only(variant: str) -> bool:
+    """ERL's / PDERL's RL agent: tested beside the champion and shown, but never the
+    method's score (they deploy the champion), so never in bold."""
+    return variant in ("erl/rl", "pderl/rl")
+
+
 def is_biased(variant: str) -> bool:
     """The better of two actors at each test (ERL-Re2's reported number): shown, labelled,
     never used in the statistics or the figures."""
@@ -379,7 +385,7 @@ def markdown_table(table: pd.DataFrame) -> str:
              "|---|" + "---:|" * len(vs)]
     for env in envs:
         sub = table[table["env"] == env].set_index("variant")
-        fair = sub[[not is_biased(v) for v in sub.index]]
+        fair = sub[[not is_biased(v) and not is_recorded_only(v) for v in sub.index]]
         best = fair["mean"].max() if len(fair) >= 2 else None
         cells = []
         for v in vs:
@@ -388,7 +394,7 @@ def markdown_table(table: pd.DataFrame) -> str:
                 continue
             r = sub.loc[v]
             s = cell(r, modal)
-            if best is not None and r["mean"] == best and not is_biased(v):
+            if best is not None and r["mean"] == best and not is_biased(v) and not is_recorded_only(v):
                 s = f"**{s}**"
             cells.append(s)
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
@@ -614,8 +620,9 @@ class Statistics:
 
 
 def stat_variants(variants: Sequence[str]) -> list[str]:
-    """What the statistics compare: the compared algorithms less the biased better-of-two."""
-    return [v for v in main_variants(variants) if not is_biased(v)]
+    """What the statistics compare: the compared algorithms less the biased better-of-two and
+    the RL agents ERL and PDERL only record."""
+    return [v for v in main_variants(variants) if not is_biased(v) and not is_recorded_only(v)]
 
 
 def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED) -> Statistics:
@@ -896,10 +903,12 @@ def schedule_notes(runs: pd.DataFrame) -> list[str]:
         whens = sorted({(g, t) for a in blind for g, t, _ in found[(env, a)]}, key=lambda x: (x[0] is None, x))
         when = " or ".join("never" if g is None else f"at the end of generation {g + 1} (t = {t:,})" for g, t in whens)
         who = " and ".join(f"all {len(found[(env, a)])} {label(a)} runs" for a in blind)
-        notes.append(f"{env}: **a schedule check, not a comparison.** In {who} the RL actor first entered the "
-                     f"population {when}, after the last tested champion had been chosen, so every test of theirs "
-                     "ran an actor made by mutation and crossover alone: their numbers here say when the schedule "
-                     "first injects the RL actor, not how the methods compare.")
+        entered = ("never entered the population within the budget" if all(g is None for g, _ in whens) else
+                   f"first entered the population {when}, after the last tested champion had been chosen")
+        notes.append(f"{env}: **a schedule check, not a comparison.** In {who} the RL actor {entered}, so every "
+                     "test of theirs ran an actor made by mutation and crossover alone: their numbers here say when "
+                     "the schedule first injects the RL actor, not how the methods compare (their RL agent's own "
+                     "tests, recorded beside, are its '(RL agent)' column: never the method's score).")
     return notes
 
 

@@ -145,6 +145,18 @@ def test_single_seed_cells_say_so():
     assert rows["E-v0"] == ["1.0 (1 seed)", "**2.0 ± 0.5**"]
 
 
+def test_an_rl_agent_tested_beside_the_champion_is_never_bold():
+    # ERL's / PDERL's RL agent is recorded beside the champion, never the method's score: a
+    # better mean than every method's must not take the bold (nor ERL-Re2's better of two).
+    df = pd.DataFrame({"env": ["E-v0"] * 5, "variant": ["terl", "erl", "erl/rl", "pderl/rl", "erl-re2/best-of-two"],
+                       "mean": [1.0, -5.0, 9.0, 8.0, 7.0], "std": [0.5] * 5, "n_runs": [3] * 5})
+    _, rows = md_cells(report.markdown_table(df))
+    bold = [c for c in rows["E-v0"] if c.startswith("**")]
+    assert bold == ["**1.0 ± 0.5**"]
+    assert report.is_recorded_only("erl/rl") and report.is_recorded_only("pderl/rl")
+    assert not report.is_recorded_only("erl-re2/rl")  # ERL-Re2 deploys either: its RL agent is a method row
+
+
 def test_pngs_are_valid_images_of_a_sensible_size(full_report):
     import matplotlib.image as mpimg
 
