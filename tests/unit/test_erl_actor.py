@@ -160,7 +160,8 @@ def test_erl_runs_replays_and_resumes_with_the_authors_actor(tmp_path):
     from terl_ray.loops.coordinator import LocalPopulation
     from terl_ray.core.checkpoints import list_checkpoints
     from terl_ray.loops.generations import GenerationLoop, population_config, run_generations_local
-    from terl_ray.core.policy import Policy, run_policy_record
+    from terl_ray.algorithms.policies import run_policy_record
+    from terl_ray.core.policy import Policy
     from terl_ray.core.envs import check_env
 
     from .replay_erl import check_erl_log
