@@ -3,21 +3,9 @@
 shared critic, run inside the individual that holds it; torch). Config section ``cemrl``.
 """
 
-from typing import Any
+from terl_ray.algorithms.lazy import lazy_getattr
 
-# Imported on first use: ``cemrl.config`` is read by ``terl_ray.algorithms.config`` without
-# loading the method (whose module reads ``RunConfig`` back from there).
-_LAZY = {"CRITIC_HOLDER": "method", "CEMRL": "method"}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
+# Imported on first use (terl_ray.algorithms.lazy): config.py is read without the method.
+__getattr__ = lazy_getattr(__name__, {"CRITIC_HOLDER": "method", "CEMRL": "method"})
 
 __all__ = ["CEMRL", "CRITIC_HOLDER"]

@@ -5,21 +5,9 @@ and their update; torch). Config section ``erl_re2``. The learner module is impo
 first use (it needs torch).
 """
 
-from typing import Any
+from terl_ray.algorithms.lazy import lazy_getattr
 
-# Imported on first use: ``erl_re2.config`` is read by ``terl_ray.algorithms.config`` without
-# loading the method (whose module reads ``RunConfig`` back from there).
-_LAZY = {"ERLRe2": "method"}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
+# Imported on first use (terl_ray.algorithms.lazy): config.py is read without the method.
+__getattr__ = lazy_getattr(__name__, {"ERLRe2": "method"})
 
 __all__ = ["ERLRe2"]
