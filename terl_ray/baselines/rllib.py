@@ -88,14 +88,14 @@ from typing import Any, Callable
 import numpy as np
 
 from terl_ray.core.checkpoints import FORMAT as CHECKPOINT_FORMAT
-from terl_ray.core.checkpoints import CheckpointError, choose, set_aside, write_manifest
+from terl_ray.core.checkpoints import CHECKPOINT_PREFIX, CheckpointError, choose, set_aside, write_manifest
 from terl_ray.algorithms.config import RLLIB_ALGOS, RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
+from terl_ray.loops.base import RunLoop
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
 BUFFER_FILE = "replay_buffer.pkl"
-CHECKPOINT_PREFIX = "step_"
 
 #: RLlib's tuned MuJoCo PPO (``rllib/examples/algorithms/ppo/mujoco_ppo.py``), training().
 PPO_TUNED: dict[str, Any] = {
@@ -361,6 +361,26 @@ def _lifetime_steps(result: dict) -> int:
     return int(v)
 
 
+def _train_return(result: dict, last: float | None) -> float | None:
+    """The mean return of RLlib's latest training episodes (its smoothing window), or
+    ``last`` when the iteration reported none (no episode ended yet)."""
+    from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN
+
+    v = result.get(ENV_RUNNER_RESULTS, {}).get(EPISODE_RETURN_MEAN)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return last
+    return v if np.isfinite(v) else last
+
+
+def untrusted(where: str | Path, what: str = "an RLlib checkpoint is made of pickles") -> CheckpointError:
+    """The one-line refusal to read an RLlib checkpoint without ``--trust-checkpoint``."""
+    return CheckpointError(f"--resume {str(where)!r}: {what} (RLlib's own format and {BUFFER_FILE}: pickles), "
+                           "which can run code when read; pass --trust-checkpoint (trust_checkpoint=True) if "
+                           "nobody else could write this run folder")
+
+
 def list_checkpoints(run_dir: str | Path) -> list[Path]:
     """Complete checkpoints of an RLlib run, oldest first."""
     root = Path(run_dir) / "checkpoints"
@@ -370,8 +390,12 @@ def list_checkpoints(run_dir: str | Path) -> list[Path]:
                   and (p / STATE_FILE).is_file())
 
 
-class RLlibRun:
+class RLlibRun(RunLoop):
     """One PPO or SAC run: the algorithm, the test env, the protocol's bookkeeping.
+
+    What every loop does (events, the test points, the checkpoint rule and record, the
+    loop's counters) is :class:`~terl_ray.loops.base.RunLoop`'s; an iteration is one
+    ``algo.train()``, and a checkpoint holds RLlib's own state.
 
     Args:
         cfg: validated config with ``algo`` 'ppo' or 'sac'.
@@ -387,85 +411,44 @@ class RLlibRun:
         import torch
 
         self.cfg, self.run_dir = cfg, Path(run_dir)
-        self.sinks: list = []  # called with every event as it is emitted (run_rllib: the log)
+        # sinks: called with every event as it is emitted (run_rllib: the log)
+        RunLoop.__init__(self, timing=("train_s", "test_s", "checkpoint_s"))
         torch.set_num_threads(cfg.rllib.torch_threads)
         self.algo = build_algo_config(cfg).build_algo()
         _drop_empty_logdir(self.algo)
         self.tester = PolicyTester(cfg)
         self.t = 0
         self.next_test_t = cfg.terl.test_every
-        self.next_checkpoint_t = cfg.checkpoint_every or None
-        self.last_test_t = -1
-        self.num_events = 0
-        self.elapsed_before = 0.0
-        self.timing = {"train_s": 0.0, "test_s": 0.0, "checkpoint_s": 0.0}
-        self._t0 = time.perf_counter()
-        self._pending: list[dict] = []
+        # The mean return of the training episodes RLlib last reported (its smoothing
+        # window), or None before the first one ended.
+        self.train_return: float | None = None
         if resume_from is not None:
             self.load(resume_from, trust_checkpoint)
 
-    # ------------------------------------------------------------------ events
-
-    def wall_time(self) -> float:
-        return self.elapsed_before + (time.perf_counter() - self._t0)
-
-    def _emit(self, rec: dict, out: list[dict]) -> None:
-        rec = dict(rec)
-        rec["wall_time"] = round(self.wall_time(), 4)
-        self.num_events += 1
-        out.append(rec)
-        for s in self.sinks:  # the event log: written as emitted, before any checkpoint counts it
-            s(rec)
-
-    @property
-    def done(self) -> bool:
-        return self.t >= self.cfg.total_steps
-
-    def _test(self, out: list[dict], due: list[int] | None = None, final: bool = False) -> None:
+    def _test(self, out: list[dict], final: bool = False, due: list[int] | None = None) -> None:
         t0 = time.perf_counter()
         returns = self.tester.run(self.algo, self.cfg.terl.test_episodes)
         self.timing["test_s"] += time.perf_counter() - t0
-        rec = {"kind": "test", "t": self.t, "stage": 1, "individual": 0,
-               "returns": returns, "return_mean": float(np.mean(returns))}
-        if due:
-            rec["due_t"] = [int(x) for x in due]
-        if final:
-            rec["final"] = True
+        tail = {} if self.train_return is None else {"train_return": self.train_return}
+        rec = self.test_record(1, 0, returns, due=due or (), final=final, tail=tail)
+        self.num_tests += 1
         self.last_test_t = self.t
-        self._emit(rec, out)
+        self.emit(rec, out)
 
     def step(self) -> list[dict]:
         """One ``algo.train()``, then the tests that fell due (and the final test)."""
         ev: list[dict] = []
-        for rec in self._pending:
-            self._emit(rec, ev)
-        self._pending = []
+        self._emit_pending(ev)
         t0 = time.perf_counter()
         result = self.algo.train()
         self.timing["train_s"] += time.perf_counter() - t0
         self.t = _lifetime_steps(result)
-        due = []
-        while self.t >= self.next_test_t and self.next_test_t <= self.cfg.total_steps:
-            due.append(self.next_test_t)
-            self.next_test_t += self.cfg.terl.test_every
+        self.train_return = _train_return(result, self.train_return)
+        due = self.tests_due(limit=self.cfg.total_steps)
         if due:  # one test, at the step count it runs
             self._test(ev, due=due)
         if self.done and self.last_test_t != self.t:
             self._test(ev, final=True)
-        return ev
-
-    def checkpoint_due(self) -> bool:
-        return self.next_checkpoint_t is not None and self.t >= self.next_checkpoint_t
-
-    def checkpoint(self) -> list[dict]:
-        """Emit a ``checkpoint`` event, then save everything to ``checkpoints/step_<t>/``."""
-        ev: list[dict] = []
-        path = self.run_dir / "checkpoints" / f"{CHECKPOINT_PREFIX}{self.t:010d}"
-        self._emit({"kind": "checkpoint", "t": self.t, "path": str(path.relative_to(self.run_dir))}, ev)
-        for s in self.sinks:
-            if hasattr(s, "sync"):
-                s.sync()
-        self.save(path)
         return ev
 
     # ------------------------------------------------------------------ state
@@ -473,23 +456,24 @@ class RLlibRun:
     def state(self) -> dict:
         from terl_ray.core.envs import env_rng_state
 
-        return {"t": self.t, "next_test_t": self.next_test_t, "next_checkpoint_t": self.next_checkpoint_t,
-                "last_test_t": self.last_test_t, "num_events": self.num_events, "elapsed": self.wall_time(),
-                "test_env_rng": env_rng_state(self.tester.env), "timing": dict(self.timing)}
+        return {"t": self.t, "next_test_t": self.next_test_t, **self.loop_state(),
+                "train_return": self.train_return, "test_env_rng": env_rng_state(self.tester.env),
+                "timing": dict(self.timing)}
 
-    def save(self, final: Path) -> Path:
+    def save_checkpoint(self, run_dir: str | Path) -> Path:
         """The algorithm (``Algorithm.save_to_path``: modules, optimisers, connector
         states, metrics), SAC's replay buffer (which RLlib's new-stack checkpoints leave
-        out), the test env's RNG and our counters; atomically; old ones pruned."""
+        out), the test env's RNG and our counters, to ``checkpoints/step_<t>/``;
+        atomically; old ones pruned."""
         t0 = time.perf_counter()
+        final = self.checkpoint_path(run_dir)
         root = final.parent
         root.mkdir(parents=True, exist_ok=True)
         tmp = root / f".tmp_{final.name}_{os.getpid()}"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()
-        while self.next_checkpoint_t is not None and self.next_checkpoint_t <= self.t:
-            self.next_checkpoint_t += self.cfg.checkpoint_every
+        self.advance_checkpoint_mark()
         self.algo.save_to_path(str((tmp / ALGO_DIR).resolve()))
         buf = getattr(self.algo, "local_replay_buffer", None)
         if buf is not None:
@@ -511,9 +495,7 @@ class RLlibRun:
 
         ckpt = Path(ckpt)
         if not trust_checkpoint:
-            raise CheckpointError(f"{ckpt} is an RLlib checkpoint: RLlib's own files and {BUFFER_FILE} are pickles, "
-                                  "which can run code when read; pass --trust-checkpoint (trust_checkpoint=True) "
-                                  "if nobody else could write this run folder")
+            raise untrusted(ckpt)
         st = json.loads((ckpt / STATE_FILE).read_text())
         self.algo.restore_from_path(str((ckpt / ALGO_DIR).resolve()))
         buf = getattr(self.algo, "local_replay_buffer", None)
@@ -522,14 +504,11 @@ class RLlibRun:
                 buf.set_state(pickle.load(fh))
         self.t = int(st["t"])
         self.next_test_t = int(st["next_test_t"])
-        self.next_checkpoint_t = st["next_checkpoint_t"]
-        self.last_test_t = int(st["last_test_t"])
-        self.num_events = int(st["num_events"])
-        self.elapsed_before = float(st["elapsed"])
+        self.load_loop_state(st, ckpt)
+        self.train_return = st.get("train_return")
         self.timing = {k: float(v) for k, v in st.get("timing", self.timing).items()}
-        self._t0 = time.perf_counter()
         set_env_rng_state(self.tester.env, st["test_env_rng"])
-        self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name})
+        self.queue_resumed(ckpt)
 
     def stop(self) -> None:
         try:
@@ -573,8 +552,8 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     ``resume_from`` = the last checkpoint continues the run. Returns the summary.
     ``trust_checkpoint``: see :class:`RLlibRun` (a resume is refused without it).
     """
-    from terl_ray.core.outputs import (EventLog, finish_run, plot_learning_curve, read_events, truncate_events,
-                           write_config, write_tests_csv)
+    from terl_ray.core.outputs import (EventLog, RunOutputs, finish_run, plot_learning_curve, read_events,
+                                       truncate_events, write_config)
 
     cfg = single_agent(cfg)
     run_dir = Path(run_dir)
@@ -582,15 +561,13 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     events_path = run_dir / "events.jsonl"
     if resume_from is not None:
         if not trust_checkpoint:  # before anything is changed in the run folder
-            raise CheckpointError(f"--resume {str(run_dir)!r}: an RLlib checkpoint is made of pickles (RLlib's own "
-                                  f"format and {BUFFER_FILE}), which can run code when read; pass "
-                                  "--trust-checkpoint if nobody else could write this run folder")
+            raise untrusted(run_dir)
         if kept_events is None:
             kept_events = int(json.loads((Path(resume_from) / STATE_FILE).read_text())["num_events"])
         truncate_events(events_path, kept_events)
     else:
         write_config(run_dir, cfg)
-    events = read_events(events_path)
+    outputs = RunOutputs(run_dir, history=read_events(events_path))  # tests.csv and tb/, as other runs
     log = EventLog(events_path)
     run = RLlibRun(cfg, run_dir, resume_from, trust_checkpoint)
     run.sinks.append(log)
@@ -612,10 +589,8 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
             new = run.step()
             stopped = (bool(interrupted) or (until_t is not None and run.t >= until_t)) and not run.done
             if run.checkpoint_due() or run.done or stopped:
-                new += run.checkpoint()
-            events.extend(new)
-            if any(e["kind"] == "test" for e in new):
-                write_tests_csv(run_dir, events)
+                new += run.checkpoint(run_dir)
+            outputs.add(new)
             if on_events is not None:
                 on_events(new, run_dir)
             if bar is not None:
@@ -623,6 +598,9 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
                 bar.refresh()
             if stopped:
                 break
+    except BaseException:
+        outputs.close()
+        raise
     finally:
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
@@ -631,7 +609,8 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
         log.close()
         perf = {"timing": {k: round(v, 2) for k, v in run.timing.items()}}
         run.stop()
-    write_tests_csv(run_dir, events)
+    events = read_events(events_path)  # the log as written: the whole truth
+    outputs.finish(events)
     if stopped:
         print(f"stopped at t={run.t}; continue with: python -m terl_ray.baselines.rllib --resume {run_dir}",
               flush=True)
@@ -681,9 +660,7 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
             raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)}")
         run_dir = Path(args.resume)
         if not args.trust_checkpoint:
-            raise CheckpointError(f"--resume {str(run_dir)!r}: an RLlib checkpoint is made of pickles (RLlib's own "
-                                  f"format and {BUFFER_FILE}), which can run code when read; pass "
-                                  "--trust-checkpoint if nobody else could write this run folder")
+            raise untrusted(run_dir)
         if (run_dir / "summary.json").exists():
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
         # The newest checkpoint that matches its manifest; damaged newer ones are reported.

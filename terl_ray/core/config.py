@@ -13,7 +13,6 @@ docstring underneath it; :func:`field_help` reads them for the CLI.
 from __future__ import annotations
 
 import ast
-import copy
 import dataclasses
 import inspect
 import textwrap

@@ -186,7 +186,7 @@ def metrics_of_test(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
     """
     wall = max(float(e.get("wall_time", 0.0)), 1e-9)
     pso = sum(1 for x in events_so_far if x.get("kind") == "pso")
-    return {
+    m = {
         "t": int(e["t"]),
         "test/return_mean": float(e["return_mean"]),
         "test/return_max": float(max(e["returns"])),
@@ -196,6 +196,9 @@ def metrics_of_test(e: dict, events_so_far: list[dict]) -> dict[str, Any]:
         "pso/updates": pso,
         "perf/env_steps_per_s": float(e["t"]) / wall,
     }
+    if e.get("train_return") is not None:  # an RLlib run: its training episodes' mean return
+        m["train/return_mean"] = float(e["train_return"])
+    return m
 
 
 #: Subfolder of a run folder that holds its TensorBoard event files. A folder of its own:
@@ -273,6 +276,47 @@ class TensorBoardLog:
 
     def close(self) -> None:
         self._w.close()
+
+
+class RunOutputs:
+    """What a driver writes from the events it gets back, for every kind of run: the test
+    table (``tests.csv``) after each batch with a test, the TensorBoard files (``tb/``) as
+    tests arrive, and, at the end, both again from the whole log.
+
+    The event log itself is written by whoever emits the events (the coordinator, the
+    RLlib run); this only reads records, so stopping the driver at any moment loses none.
+
+    Args:
+        run_dir: the run folder.
+        history: the events the log already holds (a resumed run's).
+    """
+
+    def __init__(self, run_dir: str | Path, history: Iterable[dict] = ()):
+        self.run_dir = Path(run_dir)
+        self.events: list[dict] = list(history)
+        self.tb = TensorBoardLog(self.run_dir, history=self.events)
+
+    def add(self, new: list[dict]) -> bool:
+        """The records of one batch; returns whether a test was among them."""
+        self.events.extend(new)
+        self.tb.add(new)
+        tested = any(e.get("kind") == "test" for e in new)
+        if tested:
+            write_tests_csv(self.run_dir, self.events)
+        return tested
+
+    def finish(self, events: list[dict]) -> None:
+        """The run's whole log ``events`` (read back once the writer closed it): the tests
+        the driver never got back (cut off by a stop) join ``tb/``; ``tests.csv`` is
+        written from it; the TensorBoard files are closed."""
+        self.events = list(events)
+        self.tb.catch_up(self.events)
+        self.tb.close()
+        write_tests_csv(self.run_dir, self.events)
+
+    def close(self) -> None:
+        """Close the TensorBoard files (on an error; :meth:`finish` closes them too)."""
+        self.tb.close()
 
 
 def read_tensorboard(run_dir: str | Path) -> dict[str, list[tuple[int, float]]]:

@@ -16,27 +16,22 @@ generation loop alike; the Ray coordinator actor is that service on Ray actors.
 
 from __future__ import annotations
 
-import json
 import math
-import time
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol, Sequence
+from typing import Any, Iterable, Protocol, Sequence
 
 import numpy as np
 
 from terl_ray.core.buffer import ReplayBuffer
-from terl_ray.core.checkpoints import (CHECKPOINT_PREFIX, begin_checkpoint, commit_checkpoint,
-                                      load_npz)
+from terl_ray.core.checkpoints import load_npz
 from terl_ray.algorithms.terl import TwoStageController, outcome_event, pso_population
 from terl_ray.algorithms.config import RunConfig
-from terl_ray.core.config import to_dict
 from terl_ray.core.envs import EnvSpec, check_env
-from terl_ray.core.errors import BufferLostError, NonFiniteError
+from terl_ray.loops.base import Event, PopulationLoop, Sink, load_population, save_population
 from terl_ray.loops.individual import Individual
-from terl_ray.core.policy import BestTest
 
-Event = dict[str, Any]
-Sink = Callable[[Event], None]
+__all__ = ["Coordinator", "Event", "LocalPopulation", "Population", "Sink", "load_population", "run_local",
+           "save_population"]
 
 class Population(Protocol):
     """How the coordinator reaches individuals and the buffer."""
@@ -99,8 +94,13 @@ def _finite(x: float) -> float | None:
     return None if x is None or (isinstance(x, float) and math.isinf(x)) else x
 
 
-class Coordinator:
+class Coordinator(PopulationLoop):
     """Runs TERL (Algorithm 1) over a :class:`Population`.
+
+    What every loop does (events, the failure rule, checkpoints, the loop's counters) is
+    :class:`~terl_ray.loops.base.PopulationLoop`'s; this class is Algorithm 1's iteration,
+    PSO, TERL's test of b and its own part of a checkpoint (the controller, PSO's RNG and
+    velocities, each individual's update count).
 
     Args:
         cfg: validated run config.
@@ -112,8 +112,6 @@ class Coordinator:
     def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = (),
                  spec: EnvSpec | None = None):
         self.cfg = cfg
-        self.pop = population
-        self.sinks = list(sinks)
         c = cfg.terl
         self.ctrl = TwoStageController(
             pop_size=c.pop_size,
@@ -125,64 +123,41 @@ class Coordinator:
             test_every=c.test_every,
             copy_rule=c.copy_rule,
         )
+        # active_s: inside run_iteration; wait_s: blocked in gather.
+        PopulationLoop.__init__(self, population, sinks)
         self.pso_rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x50_53_4F]))
         self.velocities: list[np.ndarray] | None = None  # created at the first PSO update
-        self.num_events = 0
-        self.num_tests = 0
-        self.last_test_t = -1
-        self.next_checkpoint_t = cfg.checkpoint_every if cfg.checkpoint_every else None
-        self.elapsed_before = 0.0
-        self._t0 = time.perf_counter()
         self.b_threads: int | None = None  # torch threads of b in stage 2 (give_cpus_to)
         self.max_episode_steps = (spec if spec is not None else check_env(cfg.env)).max_episode_steps
-        # active_s: inside run_iteration / finish / checkpoint; wait_s: blocked in gather.
-        self.timing = {"active_s": 0.0, "wait_s": 0.0}
-        self._pending: list[Event] = []  # emitted at the start of the next iteration
-        self._restores: list[Event] = []  # restore records, emitted at the iteration's end
         # Updates each individual made, and as of its restore point (for `restore` events).
         self.updates_by = [0] * cfg.terl.pop_size
         self.updates_at_restore_point = [0] * cfg.terl.pop_size
-        # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
-        self.stopped: str | None = None
-        # The best test so far ({t, return_mean, individual}) and the actor it tested (for
-        # policy_best.pt); the latest test.
-        self.best = BestTest()
+        # The latest test ({t, return_mean, individual}).
         self.last_test: dict | None = None
+
+    @property
+    def t(self) -> int:
+        """Environment steps so far (the controller's ``t``)."""
+        return self.ctrl.t
 
     # ------------------------------------------------------------------ events
 
-    def wall_time(self) -> float:
-        return self.elapsed_before + (time.perf_counter() - self._t0)
-
-    def emit(self, rec: Event, out: list[Event]) -> None:
-        rec = dict(rec)
+    def _count(self, rec: Event) -> None:
         if rec["kind"] == "evaluation" and rec.get("trained") is not None:
             self.updates_by[rec["trained"]] += int(rec["updates"])
-        rec["wall_time"] = round(self.wall_time(), 4)
-        self.num_events += 1
-        out.append(rec)
-        for s in self.sinks:
-            s(rec)
 
-    def _gather(self, handles: Sequence[Any]) -> list[Any]:
-        t = time.perf_counter()
-        res = self.pop.gather(handles)
-        self.timing["wait_s"] += time.perf_counter() - t
-        for r in self.pop.restored():
-            # Counted now, before this call's own updates are booked: the updates the lost
-            # individual had made since its restore point.
-            i = r["individual"]
-            lost = self.updates_by[i] - self.updates_at_restore_point[i]
-            self._restores.append({"kind": "restore", "t": self.ctrl.t, **r, "lost_updates": lost})
-        return res
+    def restore_record(self, r: dict) -> Event:
+        # Counted now, before this call's own updates are booked: the updates the lost
+        # individual had made since its restore point.
+        i = r["individual"]
+        lost = self.updates_by[i] - self.updates_at_restore_point[i]
+        return {"kind": "restore", "t": self.ctrl.t, **r, "lost_updates": lost}
 
-    def _flush_restores(self, ev: list[Event]) -> None:
-        for rec in self._restores:
-            self.emit(rec, ev)
-        self._restores = []
+    def _flush_stopped(self, ev: list[Event]) -> None:
+        self._flush_restores(ev)
 
-    def _call(self, target: int | str, method: str, *args: Any) -> Any:
-        return self._gather([self.pop.submit(target, method, *args)])[0]
+    def _flush_finish(self, ev: list[Event]) -> None:
+        self._emit_pending(ev)
 
     # ------------------------------------------------------------------ run
 
@@ -190,65 +165,6 @@ class Coordinator:
     def done(self) -> bool:
         """The budget is spent, or the run stopped (:attr:`stopped` says why)."""
         return self.ctrl.done or self.stopped is not None
-
-    def run(self, until_t: int | None = None, run_dir: str | Path | None = None) -> list[Event]:
-        """Run iterations until the budget (or ``until_t`` total steps) is reached.
-
-        With ``run_dir``, checkpoints are written there every ``checkpoint_every`` steps
-        (at the end of the iteration that crosses the mark) and at the end.
-        """
-        events: list[Event] = []
-        while not self.done and (until_t is None or self.ctrl.t < until_t):
-            events.extend(self.run_iteration())
-            if run_dir is not None and self.checkpoint_due() and not self.done:
-                events.extend(self.checkpoint(run_dir))
-        if self.done and self.stopped is None:
-            events.extend(self.finish())
-            if run_dir is not None:
-                events.extend(self.checkpoint(run_dir))
-        return events
-
-    def checkpoint(self, run_dir: str | Path) -> list[Event]:
-        """Emit a ``checkpoint`` event, then save (the saved event count includes it).
-
-        Sinks with a ``sync`` method (the event log) are synced first: the checkpoint
-        never counts an event that is not durably written.
-        """
-        ev: list[Event] = []
-        path = Path(run_dir) / "checkpoints" / f"{CHECKPOINT_PREFIX}{self.ctrl.t:010d}"
-        self.emit({"kind": "checkpoint", "t": self.ctrl.t, "path": str(path.relative_to(run_dir))}, ev)
-        for s in self.sinks:
-            if hasattr(s, "sync"):
-                s.sync()
-        self.save_checkpoint(run_dir)
-        return ev
-
-    def run_iteration(self) -> list[Event]:
-        """One iteration of Algorithm 1 (lines 4-28). Returns the events it emitted."""
-        t = time.perf_counter()
-        try:
-            return self._run_iteration()
-        finally:
-            self.timing["active_s"] += time.perf_counter() - t
-
-    def _run_iteration(self) -> list[Event]:
-        ev: list[Event] = []
-        try:
-            self._iteration(ev)
-        except NonFiniteError as exc:
-            # Detected where it arose, before it entered the buffer or another actor. No
-            # checkpoint follows: the last one holds the last good state.
-            # (str() of an error raised in a Ray actor is Ray's whole traceback: use the fields.)
-            self._stop(ev, f"non-finite {exc.quantity} in individual {exc.individual} at t={self.ctrl.t}",
-                       individual=exc.individual, quantity=exc.quantity)
-        except BufferLostError as exc:
-            self._stop(ev, f"{exc.args[0] if exc.args else 'the replay-buffer actor died'} at t={self.ctrl.t}")
-        return ev
-
-    def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
-        self.stopped = reason
-        self._flush_restores(ev)
-        self.emit({"kind": "stopped", "t": self.ctrl.t, "reason": reason, **fields}, ev)
 
     def _iteration(self, ev: list[Event]) -> None:
         self._emit_pending(ev)
@@ -367,18 +283,7 @@ class Coordinator:
         """
         b = self.ctrl.b
         returns = [float(x) for x in self._call(b, "test", self.cfg.terl.test_episodes)]
-        rec = {
-            "kind": "test",
-            "t": self.ctrl.t,
-            "stage": self.ctrl.stage,
-            "individual": b,
-            "returns": returns,
-            "return_mean": float(np.mean(returns)),
-        }
-        if due:
-            rec["due_t"] = [int(x) for x in due]
-        if final:
-            rec["final"] = True
+        rec = self.test_record(self.ctrl.stage, b, returns, due=due, final=final)
         self.last_test = {"t": int(rec["t"]), "return_mean": rec["return_mean"], "individual": b}
         # A new best keeps the actor it tested, fetched now while b still holds those
         # weights: one vector per new best, never per step.
@@ -398,107 +303,38 @@ class Coordinator:
             meta["return_mean"] = float(lt["return_mean"])
         return self._call(b, "get_actor"), meta
 
-    def _emit_pending(self, ev: list[Event]) -> None:
-        for rec in self._pending:
-            self.emit(rec, ev)
-        self._pending = []
-
-    def finish(self) -> list[Event]:
-        """A final test at the last step, unless one was just taken there (and a pending
-        ``resumed`` record, for a finished run that is resumed to write its summary)."""
-        ev: list[Event] = []
-        self._emit_pending(ev)
-        if self.last_test_t != self.ctrl.t:
-            self._test(ev, final=True)
-        return ev
-
     # ------------------------------------------------------------------ checkpoints
 
-    def checkpoint_due(self) -> bool:
-        return self.next_checkpoint_t is not None and self.ctrl.t >= self.next_checkpoint_t
+    def own_state(self) -> dict:
+        return {"controller": self.ctrl.state(), "pso_rng": self.pso_rng.bit_generator.state,
+                "updates_by": self.updates_by, "last_test": self.last_test}
 
-    def state(self) -> dict:
-        return {
-            "controller": self.ctrl.state(),
-            "pso_rng": self.pso_rng.bit_generator.state,
-            "num_events": self.num_events,
-            "num_tests": self.num_tests,
-            "updates_by": self.updates_by,
-            "last_test_t": self.last_test_t,
-            "next_checkpoint_t": self.next_checkpoint_t,
-            "elapsed": self.wall_time(),
-            "last_test": self.last_test,
-            **self.best.state(),
-        }
-
-    def save_checkpoint(self, run_dir: str | Path) -> Path:
-        """Write the whole run state to ``run_dir/checkpoints/step_<t>/`` atomically.
-
-        Returns the checkpoint folder. Older checkpoints beyond ``keep_checkpoints`` go.
-        """
-        t = self.ctrl.t
-        tmp, final = begin_checkpoint(run_dir, t)
-        save_population(tmp, self.pop, self._gather, t)
+    def after_restore_point(self) -> None:
         self.updates_at_restore_point = list(self.updates_by)
-        self._call("buffer", "save", str(tmp / "buffer.npz"))
+
+    def save_own(self, tmp: Path) -> None:
         if self.velocities is not None:
             np.savez(tmp / "velocities.npz", *self.velocities)
-        self.best.save(tmp)
-        while self.next_checkpoint_t is not None and self.next_checkpoint_t <= t:
-            self.next_checkpoint_t += self.cfg.checkpoint_every
-        return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
 
-    def load_checkpoint(self, ckpt: str | Path) -> None:
-        """Restore a state written by :meth:`save_checkpoint` into this coordinator and
-        its population (which must have been built with the same config)."""
-        ckpt = Path(ckpt)
-        st = json.loads((ckpt / "coordinator.json").read_text())
+    def load_own(self, st: dict, ckpt: Path) -> None:
         self.ctrl.load_state(st["controller"])
         self.pso_rng.bit_generator.state = st["pso_rng"]
-        self.num_events = st["num_events"]
-        self.num_tests = st["num_tests"]
         self.updates_by = list(st["updates_by"])
         self.updates_at_restore_point = list(self.updates_by)
-        self.last_test_t = st["last_test_t"]
-        self.next_checkpoint_t = st["next_checkpoint_t"]
-        self.elapsed_before = st["elapsed"]
-        self._t0 = time.perf_counter()
-        self.best.load(st, ckpt)
         self.last_test = st.get("last_test")
         vel = ckpt / "velocities.npz"
         if vel.exists():
             z = load_npz(vel)
             self.velocities = [z[f"arr_{i}"] for i in range(len(z))]
-        load_population(ckpt, self.pop, self._gather, self.ctrl.t)
+
+    def after_load(self) -> None:
         if self.ctrl.stage == 2:
             self.b_threads = self.pop.give_cpus_to(self.ctrl.b)
-        # The resources it resumed with (``--set resources.*`` may change them on resume).
-        self._pending.append({"kind": "resumed", "t": self.ctrl.t, "checkpoint": ckpt.name,
-                              "resources": to_dict(self.cfg.resources)})
 
     def progress(self) -> dict:
         c = self.ctrl
         return {"t": c.t, "stage": c.stage, "b": c.b, "e": c.e, "iteration": c.iteration,
                 "B": [_finite(x) for x in c.B], "done": self.done, "stopped": self.stopped}
-
-
-def save_population(tmp: Path, pop: Population, gather: Callable[[Sequence[Any]], list[Any]], t: int) -> None:
-    """Every individual's state into ``tmp/individuals/``, each also its restore point."""
-    states = gather([pop.submit(i, "get_state") for i in range(pop.n)])
-    for i, blob in enumerate(states):
-        (tmp / "individuals" / f"{i}.pt").write_bytes(blob)
-        pop.set_restore_point(i, blob, t)
-
-
-def load_population(ckpt: Path, pop: Population, gather: Callable[[Sequence[Any]], list[Any]], t: int) -> None:
-    """Load every individual's state and the buffer from a checkpoint (restore points too)."""
-    handles = []
-    for i in range(pop.n):
-        blob = (ckpt / "individuals" / f"{i}.pt").read_bytes()
-        handles.append(pop.submit(i, "set_state", blob))
-        pop.set_restore_point(i, blob, t)
-    handles.append(pop.submit("buffer", "load", str(ckpt / "buffer.npz")))
-    gather(handles)
 
 
 def run_local(cfg: RunConfig, sinks: Iterable[Sink] = (), until_t: int | None = None) -> tuple[Coordinator, list[Event]]:

@@ -34,7 +34,8 @@ The loop owns what every method shares, under the project's protocol
   generation was cut, ``last_episode_steps``: the steps of the episode that reached the
   budget); then the tests due and the final test;
 - checkpoints (every ``checkpoint_every`` steps, at the end of the generation that
-  crosses the mark, and at the end) in the coordinator's folder format (its helpers):
+  crosses the mark, and at the end) in the folder format of every population loop
+  (:class:`~terl_ray.loops.base.PopulationLoop`):
   every individual's state, the buffer, ``coordinator.json`` (this loop's counters with
   the method's state and RNG) and ``method.npz`` (the method's arrays);
 - the event log: ``algorithm`` (the resolved settings, once), ``generation`` (the
@@ -54,8 +55,6 @@ It has the interface the coordinator actor and ``run.py`` use of a
 
 from __future__ import annotations
 
-import json
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -67,12 +66,10 @@ from terl_ray.algorithms.registry import method, runs_on
 from terl_ray.algorithms.operators import run_actor_layout
 from terl_ray.core.checkpoints import load_npz
 from terl_ray.algorithms.config import RunConfig
-from terl_ray.core.config import to_dict
-from terl_ray.loops.coordinator import (Coordinator, Event, LocalPopulation, Population, Sink, begin_checkpoint,
-                          commit_checkpoint, load_population, save_population)
+from terl_ray.loops.base import PopulationLoop
+from terl_ray.loops.coordinator import Coordinator, Event, LocalPopulation, Population, Sink
 from terl_ray.core.envs import EnvSpec, check_env
-from terl_ray.core.errors import BudgetReached, BufferLostError, NonFiniteError
-from terl_ray.core.policy import BestTest
+from terl_ray.core.errors import BudgetReached
 
 #: The individual whose separate test environment runs every test of a population method.
 TEST_INDIVIDUAL = 0
@@ -234,14 +231,19 @@ class Ops:
         return self._loop._gather([pop.submit(int(i), method, *args) for i in individuals])
 
 
-class GenerationLoop:
+class GenerationLoop(PopulationLoop):
     """Runs a population method (a ``generations`` method of :mod:`terl_ray.algorithms.registry`) over a
     :class:`~terl_ray.loops.coordinator.Population` built from :func:`population_config`.
+
+    What every loop does (events, the failure rule, checkpoints, the loop's counters) is
+    :class:`~terl_ray.loops.base.PopulationLoop`'s; this class is the generation, the
+    budget rule, the tests of the deployed actors and the method's part of a checkpoint.
 
     Args:
         cfg: validated run config.
         population: in-process or Ray population with :func:`population_size` individuals.
         sinks: callables receiving every event as it is emitted.
+        spec: the run's resolved environment (None: resolved here from ``cfg.env``).
     """
 
     def __init__(self, cfg: RunConfig, population: Population, sinks: Iterable[Sink] = (),
@@ -249,10 +251,9 @@ class GenerationLoop:
         if not is_generation_algo(cfg):
             raise ValueError(f"algo {cfg.algo!r} is not a population method of the generation loop")
         self.cfg = cfg
-        self.pop = population
-        self.sinks = list(sinks)
         if population.n != population_size(cfg):
             raise ValueError(f"{cfg.algo} needs {population_size(cfg)} individuals, the population has {population.n}")
+        PopulationLoop.__init__(self, population, sinks)
         spec = spec if spec is not None else check_env(cfg.env)
         cls = method(cfg.algo).method_class()
         self.method: PopulationMethod = cls(cfg, run_actor_layout(cfg, spec.obs_dim, spec.act_dim), spec)
@@ -261,87 +262,13 @@ class GenerationLoop:
         self.last_episode_steps: int | None = None  # of the last episode run one at a time
         self.t = 0
         self.started = False
-        self.num_events = 0
-        self.num_tests = 0
-        self.last_test_t = -1
         self.next_test_t = int(cfg.terl.test_every)
-        self.next_checkpoint_t = cfg.checkpoint_every if cfg.checkpoint_every else None
-        self.elapsed_before = 0.0
-        self._t0 = time.perf_counter()
-        self.timing = {"active_s": 0.0, "wait_s": 0.0}
         self.b_threads: int | None = None  # TERL's stage-2 threads; no such stage here
-        self._pending: list[Event] = []
-        self._restores: list[Event] = []
         self._batches = 0  # rollout batches in this generation (part of the episode keys)
-        # The policy files (CoordinatorService): the best test so far and the actor it
-        # tested; the last round of tests (one record per deployed actor).
-        self.best = BestTest()
+        # The last round of tests (one record per deployed actor; the policy files).
         self.last_round: list[dict] = []
-        # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
-        self.stopped: str | None = None
-
-    # ------------------------------------------------------------------ events
-
-    def wall_time(self) -> float:
-        return self.elapsed_before + (time.perf_counter() - self._t0)
-
-    def emit(self, rec: Event, out: list[Event]) -> None:
-        rec = dict(rec)
-        rec["wall_time"] = round(self.wall_time(), 4)
-        self.num_events += 1
-        out.append(rec)
-        for s in self.sinks:
-            s(rec)
-
-    def _gather(self, handles: Sequence[Any]) -> list[Any]:
-        t = time.perf_counter()
-        res = self.pop.gather(handles)
-        self.timing["wait_s"] += time.perf_counter() - t
-        for r in self.pop.restored():
-            self._restores.append({"kind": "restore", "t": self.t, **r})
-        return res
-
-    def _flush(self, ev: list[Event]) -> None:
-        for rec in self._pending + self._restores:
-            self.emit(rec, ev)
-        self._pending, self._restores = [], []
 
     # ------------------------------------------------------------------ run
-
-    @property
-    def done(self) -> bool:
-        """The budget is spent, or the run stopped (:attr:`stopped` says why)."""
-        return self.t >= self.cfg.total_steps or self.stopped is not None
-
-    def run(self, until_t: int | None = None, run_dir: str | Path | None = None) -> list[Event]:
-        """Generations until the budget (or ``until_t``); checkpoints in ``run_dir``."""
-        events: list[Event] = []
-        while not self.done and (until_t is None or self.t < until_t):
-            events.extend(self.run_iteration())
-            if run_dir is not None and self.checkpoint_due() and not self.done:
-                events.extend(self.checkpoint(run_dir))
-        if self.done and self.stopped is None:
-            events.extend(self.finish())
-            if run_dir is not None:
-                events.extend(self.checkpoint(run_dir))
-        return events
-
-    def run_iteration(self) -> list[Event]:
-        """One generation (the coordinator's name, so the Ray driver runs either)."""
-        t = time.perf_counter()
-        ev: list[Event] = []
-        try:
-            self._generation(ev)
-        except NonFiniteError as exc:
-            # Detected where it arose, before it entered the buffer or the population. No
-            # checkpoint follows: the last one holds the last good state.
-            self._stop(ev, f"non-finite {exc.quantity} in individual {exc.individual} at t={self.t}",
-                       individual=exc.individual, quantity=exc.quantity)
-        except BufferLostError as exc:
-            self._stop(ev, f"{exc.args[0] if exc.args else 'the replay-buffer actor died'} at t={self.t}")
-        finally:
-            self.timing["active_s"] += time.perf_counter() - t
-        return ev
 
     def _batch_fits(self, jobs: Sequence[Rollout]) -> bool:
         """Whether a batch cannot reach the budget even if every episode runs as long as
@@ -358,12 +285,8 @@ class GenerationLoop:
             worst += int(j["episodes"]) * cap
         return self.t + worst < int(self.cfg.total_steps)
 
-    def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
-        self.stopped = reason
-        self._flush(ev)
-        self.emit({"kind": "stopped", "t": self.t, "reason": reason, **fields}, ev)
-
-    def _generation(self, ev: list[Event]) -> None:
+    def _iteration(self, ev: list[Event]) -> None:
+        """One generation (``run_iteration``: the coordinator's name, so the driver runs either)."""
         self._flush(ev)
         self._batches = 0
         if not self.started:
@@ -377,10 +300,7 @@ class GenerationLoop:
             self.emit({"kind": "budget", "t": self.t, "total_steps": int(self.cfg.total_steps),
                        "generation": int(rec["generation"]), "mid_generation": bool(rec.get("cut_by_budget", False)),
                        "last_episode_steps": self.last_episode_steps}, ev)
-        due = []
-        while self.t >= self.next_test_t:
-            due.append(self.next_test_t)
-            self.next_test_t += self.cfg.terl.test_every
+        due = self.tests_due()
         if due:
             self._test(ev, due=due)
         self._flush(ev)
@@ -405,13 +325,8 @@ class GenerationLoop:
         for what, index, actor in self.method.deployed():
             returns = [float(x) for x in self.ops.call(TEST_INDIVIDUAL, "test_actor", actor,
                                                        self.cfg.terl.test_episodes)]
-            rec = {"kind": "test", "t": self.t, "stage": 1, "individual": int(index), "actor": what,
-                   "generation": self.method.generation - 1, "returns": returns,
-                   "return_mean": float(np.mean(returns)), **beside}
-            if due:
-                rec["due_t"] = [int(x) for x in due]
-            if final:
-                rec["final"] = True
+            rec = self.test_record(1, index, returns, due=due, final=final,
+                                   head={"actor": what, "generation": self.method.generation - 1}, tail=beside)
             self.num_tests += 1
             summary = {"t": self.t, "return_mean": rec["return_mean"], "individual": int(index), "actor": what}
             self.best.offer(summary, actor)
@@ -436,69 +351,28 @@ class GenerationLoop:
         meta.update(individual=int(index), deployed=what)
         return np.asarray(actor, np.float32), meta
 
-    def finish(self) -> list[Event]:
-        """A final test at the last step, unless one was just taken there."""
-        ev: list[Event] = []
-        self._flush(ev)
-        if self.last_test_t != self.t and self.method.generation > 0:
-            self._test(ev, final=True)
-        return ev
+    def _can_test(self) -> bool:
+        return self.method.generation > 0  # nothing is deployed before the first generation
 
     # ------------------------------------------------------------------ checkpoints
 
-    def checkpoint_due(self) -> bool:
-        return self.next_checkpoint_t is not None and self.t >= self.next_checkpoint_t
-
-    def checkpoint(self, run_dir: str | Path) -> list[Event]:
-        """Emit a ``checkpoint`` event, sync the sinks that can (the event log), save."""
-        ev: list[Event] = []
-        path = Path(run_dir) / "checkpoints" / f"step_{self.t:010d}"
-        self.emit({"kind": "checkpoint", "t": self.t, "path": str(path.relative_to(run_dir))}, ev)
-        for s in self.sinks:
-            if hasattr(s, "sync"):
-                s.sync()
-        self.save_checkpoint(run_dir)
-        return ev
-
-    def state(self) -> dict:
+    def own_state(self) -> dict:
         mst, _ = self.method.state()
-        return {"algo": self.cfg.algo, "t": self.t, "started": self.started, "num_events": self.num_events,
-                "num_tests": self.num_tests, "last_test_t": self.last_test_t, "next_test_t": self.next_test_t,
-                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), "method": mst,
-                "last_round": self.last_round, **self.best.state()}
+        return {"algo": self.cfg.algo, "t": self.t, "started": self.started, "next_test_t": self.next_test_t,
+                "method": mst, "last_round": self.last_round}
 
-    def save_checkpoint(self, run_dir: str | Path) -> Path:
-        """The whole run state to ``run_dir/checkpoints/step_<t>/`` (coordinator's format)."""
-        tmp, final = begin_checkpoint(run_dir, self.t)
-        save_population(tmp, self.pop, self._gather, self.t)
-        self._gather([self.pop.submit("buffer", "save", str(tmp / "buffer.npz"))])
+    def save_own(self, tmp: Path) -> None:
         _, arrays = self.method.state()
         np.savez(tmp / "method.npz", **arrays)
-        self.best.save(tmp)
-        while self.next_checkpoint_t is not None and self.next_checkpoint_t <= self.t:
-            self.next_checkpoint_t += self.cfg.checkpoint_every
-        return commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg)
 
-    def load_checkpoint(self, ckpt: str | Path) -> None:
-        """Restore a state written by :meth:`save_checkpoint` (same config)."""
-        ckpt = Path(ckpt)
-        st = json.loads((ckpt / "coordinator.json").read_text())
+    def load_own(self, st: dict, ckpt: Path) -> None:
         if st.get("algo") != self.cfg.algo:
             raise ValueError(f"{ckpt} holds a {st.get('algo')!r} run, not {self.cfg.algo!r}")
         self.t, self.started = int(st["t"]), bool(st["started"])
-        self.num_events, self.num_tests = int(st["num_events"]), int(st["num_tests"])
-        self.last_test_t, self.next_test_t = int(st["last_test_t"]), int(st["next_test_t"])
-        self.next_checkpoint_t = st["next_checkpoint_t"]
-        self.elapsed_before = float(st["elapsed"])
-        self._t0 = time.perf_counter()
+        self.next_test_t = int(st["next_test_t"])
         arrays = load_npz(ckpt / "method.npz")  # allow_pickle=False: no pickled object is read
         self.method.load_state(st["method"], arrays)
-        self.best.load(st, ckpt)
         self.last_round = list(st.get("last_round", []))
-        load_population(ckpt, self.pop, self._gather, self.t)
-        # The resources it resumed with (``--set resources.*`` may change them on resume).
-        self._pending.append({"kind": "resumed", "t": self.t, "checkpoint": ckpt.name,
-                              "resources": to_dict(self.cfg.resources)})
 
     def progress(self) -> dict:
         return {"t": self.t, "stage": f"generation {self.method.generation}", "generation": self.method.generation,

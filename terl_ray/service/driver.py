@@ -219,8 +219,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     """
     import threading
 
-    from terl_ray.core.outputs import (TensorBoardLog, finish_run, plot_learning_curve, read_events,
-                          remove_partial_checkpoints, truncate_events, write_config, write_tests_csv)
+    from terl_ray.core.outputs import (RunOutputs, finish_run, plot_learning_curve, read_events,
+                                       remove_partial_checkpoints, truncate_events, write_config)
     from terl_ray.core.procinfo import peak_rss_mib
     from terl_ray.core.progress import LineProgress
 
@@ -274,7 +274,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
                    dynamic_ncols=True, desc=f"{cfg.algo} {cfg.env}")
     elif mode == "lines":
         lines = LineProgress(cfg.total_steps, t0=state["t"], every_s=progress_every_s, history=events)
-    tb = TensorBoardLog(run_dir, history=events)
+    outputs = RunOutputs(run_dir, history=events)
     best_test = best_test_return(events)
     stopped = False
     iterations = 0
@@ -309,11 +309,8 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
                     if e.get("kind") == "algorithm" and e.get("injection_period") is not None:
                         print(f"{e['algo']}: the RL actor is injected into the population every "
                               f"{e['injection_period']} generation(s)", flush=True)
-            events.extend(new)
-            tb.add(new)
-            if any(e["kind"] == "test" for e in new):
-                write_tests_csv(run_dir, events)
-                best_test = best_test_return(events)
+            if outputs.add(new):
+                best_test = best_test_return(outputs.events)
             if on_events is not None:
                 on_events(new, run_dir)
             state = call("progress")
@@ -337,7 +334,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
         print(f"stopped at t={call('progress')['t']}; continue with: "
               f"python -m terl_ray.run --resume {run_dir}", flush=True)
     except BaseException:
-        tb.close()
+        outputs.close()
         raise
     finally:
         for sig, handler in old.items():
@@ -346,9 +343,7 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
             bar.close()
     call("close_log")
     events = read_events(events_path)  # the log as the coordinator wrote it: the whole truth
-    tb.catch_up(events)
-    tb.close()
-    write_tests_csv(run_dir, events)
+    outputs.finish(events)
     plot_learning_curve(run_dir, events, f"{cfg.algo.upper()} on {cfg.env} (seed {cfg.seed})")
     perf = call("perf")
     perf["peak_rss_mib"]["driver"] = peak_rss_mib()

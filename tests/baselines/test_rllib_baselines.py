@@ -156,6 +156,14 @@ def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     resumed = [e for e in events if e["kind"] == "resumed"]
     assert len(resumed) == 1 and resumed[0]["t"] == 500
     assert summary["rllib"]["training"]["train_batch_size_per_learner"] == 250
+    # tb/ like every other run: one point per test (the resume's purge hides nothing kept),
+    # and the training episodes' mean return RLlib reported (a Pendulum episode is 200 steps).
+    from terl_ray.core.outputs import read_tensorboard
+
+    tb = read_tensorboard(out)
+    assert tb["test/return_mean"] == [(e["t"], pytest.approx(e["return_mean"])) for e in tests]
+    assert [s for s, _ in tb["train/return_mean"]] == [e["t"] for e in tests]
+    assert [v for _, v in tb["train/return_mean"]] == pytest.approx([e["train_return"] for e in tests])
 
 
 @pytest.mark.slow

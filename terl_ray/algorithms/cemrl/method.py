@@ -53,6 +53,7 @@ import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.algorithms.config import RunConfig, cemrl_settings
+from terl_ray.core.envs import EnvSpec
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_initial_elite, sepcem_refit, sepcem_sample
 from terl_ray.algorithms.operators import digest

@@ -46,6 +46,7 @@ import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.algorithms.config import RunConfig, erl_injection_period, erl_settings
+from terl_ray.core.envs import EnvSpec
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import MutationParams, cut_champion, digest, ssne_epoch
 

@@ -56,6 +56,7 @@ import numpy as np
 
 from terl_ray.algorithms.interface import Event, Ops
 from terl_ray.algorithms.config import RunConfig, pderl_settings
+from terl_ray.core.envs import EnvSpec
 from terl_ray.core.errors import BudgetReached
 from terl_ray.algorithms.operators import cut_champion, digest
 from terl_ray.algorithms.pderl.plan import (distillation_memory, memory_add, memory_latest, pderl_epoch_plan,
