@@ -172,25 +172,19 @@ class RunLoop:
 
     def _stop(self, ev: list[Event], reason: str, **fields: Any) -> None:
         self.stopped = reason
-        self._flush_stopped(ev)
-        self.emit({"kind": "stopped", "t": self.t, "reason": reason, **fields}, ev)
-
-    def _flush_stopped(self, ev: list[Event]) -> None:
-        """What goes out before a ``stopped`` record."""
         self._flush(ev)
+        self.emit({"kind": "stopped", "t": self.t, "reason": reason, **fields}, ev)
 
     def finish(self) -> list[Event]:
         """A final test at the last step, unless one was just taken there (and a pending
-        ``resumed`` record, for a finished run that is resumed to write its summary)."""
+        ``resumed`` record, for a finished run that is resumed to write its summary; and
+        the ``restore`` records of actors restored during the test)."""
         ev: list[Event] = []
-        self._flush_finish(ev)
+        self._flush(ev)
         if self.last_test_t != self.t and self._can_test():
             self._test(ev, final=True)
+        self._flush_restores(ev)
         return ev
-
-    def _flush_finish(self, ev: list[Event]) -> None:
-        """What goes out before the final test."""
-        self._flush(ev)
 
     def _can_test(self) -> bool:
         """There is something to test (a population method: not before its first generation)."""

@@ -153,12 +153,6 @@ class Coordinator(PopulationLoop):
         lost = self.updates_by[i] - self.updates_at_restore_point[i]
         return {"kind": "restore", "t": self.ctrl.t, **r, "lost_updates": lost}
 
-    def _flush_stopped(self, ev: list[Event]) -> None:
-        self._flush_restores(ev)
-
-    def _flush_finish(self, ev: list[Event]) -> None:
-        self._emit_pending(ev)
-
     # ------------------------------------------------------------------ run
 
     @property

@@ -193,3 +193,53 @@ def test_metrics_of_a_test_record():
     assert m["pso/updates"] == 2 and math.isclose(m["perf/env_steps_per_s"], 2000 / 20.0)
     assert "train/return_mean" not in m
     assert metrics_of_test({**e, "train_return": 7.5}, [e])["train/return_mean"] == 7.5
+
+
+class _Pop:
+    """A population of one whose actor is restored (by Ray, say) during the next call."""
+
+    n = 1
+
+    def __init__(self):
+        self.pending: list[dict] = []
+
+    def submit(self, target, method, *args):
+        return (target, method)
+
+    def gather(self, handles):
+        return [[1.0, 3.0] for _ in handles]
+
+    def restored(self):
+        out, self.pending = self.pending, []
+        return out
+
+
+class PopToy(PopulationLoop):
+    def __init__(self, cfg):
+        self.cfg = cfg
+        super().__init__(_Pop())
+        self.t = 0
+        self.next_test_t = cfg.terl.test_every
+
+    def _iteration(self, ev):
+        self._flush(ev)
+        self.t += 300
+        self.emit({"kind": "step", "t": self.t}, ev)
+
+    def _test(self, ev, final=False, due=()):
+        returns = self._call(0, "test")
+        self.emit(self.test_record(1, 0, returns, due=due, final=final), ev)
+        self.last_test_t = self.t
+
+
+def test_an_actor_restored_during_the_final_test_is_logged():
+    loop = PopToy(_cfg(total=600, test_every=5000, checkpoint_every=0))
+    events = loop.run_iteration() + loop.run_iteration()
+    assert loop.done and [e["kind"] for e in events] == ["step", "step"]
+    loop.pop.pending = [{"individual": 0, "reason": "node lost"}]
+    ev = loop.finish()
+    # The final test, then the restore that happened while it ran (no later iteration
+    # would have emitted it: the run ends here).
+    assert [e["kind"] for e in ev] == ["test", "restore"]
+    assert ev[0]["final"] is True and ev[1] == {**ev[1], "kind": "restore", "t": 600, "individual": 0,
+                                                "reason": "node lost"}
