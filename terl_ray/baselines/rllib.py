@@ -430,15 +430,12 @@ class RLlibRun(RunLoop):
         returns = self.tester.run(self.algo, self.cfg.terl.test_episodes)
         self.timing["test_s"] += time.perf_counter() - t0
         tail = {} if self.train_return is None else {"train_return": self.train_return}
-        rec = self.test_record(1, 0, returns, due=due or (), final=final, tail=tail)
-        self.num_tests += 1
-        self.last_test_t = self.t
-        self.emit(rec, out)
+        self.tested(self.test_record(1, 0, returns, due=due or (), final=final, tail=tail), out)
 
-    def step(self) -> list[dict]:
-        """One ``algo.train()``, then the tests that fell due (and the final test)."""
-        ev: list[dict] = []
-        self._emit_pending(ev)
+    def _iteration(self, ev: list[dict]) -> None:
+        """One ``algo.train()``, then the test that fell due (``run_iteration``; once the
+        budget is spent, ``finish`` runs the final test unless one just ran)."""
+        self._flush(ev)
         t0 = time.perf_counter()
         result = self.algo.train()
         self.timing["train_s"] += time.perf_counter() - t0
@@ -447,9 +444,6 @@ class RLlibRun(RunLoop):
         due = self.tests_due(limit=self.cfg.total_steps)
         if due:  # one test, at the step count it runs
             self._test(ev, due=due)
-        if self.done and self.last_test_t != self.t:
-            self._test(ev, final=True)
-        return ev
 
     # ------------------------------------------------------------------ state
 
@@ -504,7 +498,7 @@ class RLlibRun(RunLoop):
                 buf.set_state(pickle.load(fh))
         self.t = int(st["t"])
         self.next_test_t = int(st["next_test_t"])
-        self.load_loop_state(st, ckpt)
+        self.load_loop_state(st)
         self.train_return = st.get("train_return")
         self.timing = {k: float(v) for k, v in st.get("timing", self.timing).items()}
         set_env_rng_state(self.tester.env, st["test_env_rng"])
@@ -567,9 +561,9 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
         truncate_events(events_path, kept_events)
     else:
         write_config(run_dir, cfg)
+    run = RLlibRun(cfg, run_dir, resume_from, trust_checkpoint)
     outputs = RunOutputs(run_dir, history=read_events(events_path))  # tests.csv and tb/, as other runs
     log = EventLog(events_path)
-    run = RLlibRun(cfg, run_dir, resume_from, trust_checkpoint)
     run.sinks.append(log)
     bar = None
     if progress:
@@ -586,7 +580,9 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
             old_handlers[sig] = signal.signal(sig, lambda signum, frame: interrupted.append(signum))
     try:
         while not run.done:
-            new = run.step()
+            new = run.run_iteration()
+            if run.done:
+                new += run.finish()
             stopped = (bool(interrupted) or (until_t is not None and run.t >= until_t)) and not run.done
             if run.checkpoint_due() or run.done or stopped:
                 new += run.checkpoint(run_dir)

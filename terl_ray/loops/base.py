@@ -9,8 +9,8 @@ do the same things, under the same rules, and those live here:
 
 - **events**: :meth:`RunLoop.emit` stamps ``wall_time`` (the run's own clock, which goes on
   across resumes), counts the record and hands it to every sink (the event log first);
-  records queued for later (``resumed``, ``restore``) go out at the start of the next
-  iteration, before anything else of it;
+  records queued for later go out first in the next iteration (``resumed``), or at the
+  end of the iteration, of the final test and before a ``stopped`` record (``restore``);
 - **the step budget and tests**: ``t`` is the run's environment steps; the test points are
   the multiples of ``terl.test_every``; a test record's ``t`` is the step count when it ran
   and ``due_t`` the points it stands for (:meth:`RunLoop.tests_due`,
@@ -21,15 +21,21 @@ do the same things, under the same rules, and those live here:
 - **checkpoints**: every ``checkpoint_every`` steps (at the end of the iteration that
   crosses the mark) and at the end; the ``checkpoint`` record is emitted and the sinks
   that can (the event log) are synced before anything is saved, so a checkpoint never
-  counts an event that is not durably written (:meth:`RunLoop.checkpoint`); the loop's own
-  counters (:meth:`RunLoop.loop_state`) are saved and restored the same way for all;
+  counts an event that is not durably written (:meth:`RunLoop.checkpoint`); the loop's
+  counters (:meth:`RunLoop.loop_state`) are saved and restored the same way by all three
+  (each adds its own state beside them);
 - for the loops over a population (:class:`PopulationLoop`): waiting on the population
-  (the time blocked, the actors restored meanwhile, as ``restore`` records), and the
-  checkpoint folder (every individual's state and restore point, the buffer, the loop's
-  state and the method's files; :mod:`terl_ray.core.checkpoints`).
+  (the time blocked, the actors restored meanwhile, as ``restore`` records), the best test
+  and the actor it tested (``policy_best.pt``), and the checkpoint folder (every
+  individual's state and restore point, the buffer, the loop's state and the method's
+  files; :mod:`terl_ray.core.checkpoints`). The RLlib run checkpoints RLlib's own state in
+  its own folder layout instead, and has no best-policy file (its policy is in RLlib's
+  checkpoint).
 
-No Ray here. A subclass gives its step count (``t``), one iteration
-(:meth:`RunLoop._iteration`), its test, and its own part of a checkpoint.
+No Ray here. A subclass gives its step count ``t``, its next test point ``next_test_t``
+(read by :meth:`RunLoop.tests_due`; TERL's controller keeps its own), one iteration
+(:meth:`RunLoop._iteration`), its test (:meth:`RunLoop._test`, which books it with
+:meth:`RunLoop.tested`) and its own part of a checkpoint.
 """
 
 from __future__ import annotations
@@ -56,12 +62,13 @@ class RunLoop:
 
     Args:
         sinks: callables receiving every event as it is emitted.
-        timing: the names of the loop's timers (seconds, reported in ``summary.json``).
+        timing: the names of the loop's timers beside ``active_s`` (the time inside
+            :meth:`run_iteration`; seconds, reported in ``summary.json``).
     """
 
     cfg: Any
 
-    def __init__(self, sinks: Iterable[Sink] = (), timing: Sequence[str] = ("active_s", "wait_s")):
+    def __init__(self, sinks: Iterable[Sink] = (), timing: Sequence[str] = ()):
         self.sinks = list(sinks)
         self.num_events = 0
         self.num_tests = 0
@@ -69,15 +76,14 @@ class RunLoop:
         self.next_checkpoint_t = self.cfg.checkpoint_every if self.cfg.checkpoint_every else None
         self.elapsed_before = 0.0
         self._t0 = time.perf_counter()
-        self.timing = {k: 0.0 for k in timing}
+        self.timing = {k: 0.0 for k in ("active_s", *timing)}
         self._pending: list[Event] = []  # emitted at the start of the next iteration
         self._restores: list[Event] = []  # restore records, emitted at the iteration's end
         # Why the run stopped before its budget (a non-finite number, a lost buffer), or None.
         self.stopped: str | None = None
-        # The best test so far and the actor it tested (policy_best.pt).
-        self.best = BestTest()
 
     t: int  # environment steps of the run so far (a property in a subclass that keeps them elsewhere)
+    next_test_t: int  # the next test point (where the subclass uses tests_due)
 
     # ------------------------------------------------------------------ events
 
@@ -138,6 +144,12 @@ class RunLoop:
         if final:
             rec["final"] = True
         return rec
+
+    def tested(self, rec: Event, ev: list[Event]) -> None:
+        """Book a test record (one more test, the step it ran at) and emit it."""
+        self.num_tests += 1
+        self.last_test_t = self.t
+        self.emit(rec, ev)
 
     # ------------------------------------------------------------------ run
 
@@ -240,19 +252,19 @@ class RunLoop:
             self.next_checkpoint_t += self.cfg.checkpoint_every
 
     def loop_state(self) -> dict:
-        """The counters every loop checkpoints (with the best test's summary)."""
+        """The counters every loop checkpoints."""
         return {"num_events": self.num_events, "num_tests": self.num_tests, "last_test_t": self.last_test_t,
-                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time(), **self.best.state()}
+                "next_checkpoint_t": self.next_checkpoint_t, "elapsed": self.wall_time()}
 
-    def load_loop_state(self, st: dict, ckpt: str | Path) -> None:
-        """Restore :meth:`loop_state` (and the best test's actor, from ``ckpt``)."""
+    def load_loop_state(self, st: dict) -> None:
+        """Restore :meth:`loop_state` (a checkpoint written before ``num_tests`` was kept:
+        the count restarts at 0; nothing decides by it)."""
         self.num_events = int(st["num_events"])
         self.num_tests = int(st.get("num_tests", 0))
         self.last_test_t = int(st["last_test_t"])
         self.next_checkpoint_t = st["next_checkpoint_t"]
         self.elapsed_before = float(st["elapsed"])
         self._t0 = time.perf_counter()
-        self.best.load(st, ckpt)
 
     def queue_resumed(self, ckpt: str | Path, **fields: Any) -> None:
         """The ``resumed`` record, emitted first in the next iteration."""
@@ -270,7 +282,10 @@ class PopulationLoop(RunLoop):
 
     def __init__(self, population: Any, sinks: Iterable[Sink] = ()):
         self.pop = population
-        RunLoop.__init__(self, sinks)
+        RunLoop.__init__(self, sinks, timing=("wait_s",))  # wait_s: blocked in gather
+        # The best test so far and the actor it tested (policy_best.pt).
+        self.best = BestTest()
+        self.b_threads: int | None = None  # torch threads of TERL's b in stage 2 (give_cpus_to)
 
     # ------------------------------------------------------------------ the population
 
@@ -295,7 +310,7 @@ class PopulationLoop(RunLoop):
         raise NotImplementedError
 
     def state(self) -> dict:
-        return {**self.own_state(), **self.loop_state()}
+        return {**self.own_state(), **self.loop_state(), **self.best.state()}
 
     def save_own(self, tmp: Path) -> None:
         """The loop's own files into the checkpoint folder being written."""
@@ -332,7 +347,8 @@ class PopulationLoop(RunLoop):
         ckpt = Path(ckpt)
         st = json.loads((ckpt / "coordinator.json").read_text())
         self.load_own(st, ckpt)
-        self.load_loop_state(st, ckpt)
+        self.load_loop_state(st)
+        self.best.load(st, ckpt)
         load_population(ckpt, self.pop, self._gather, self.t)
         self.after_load()
         # The resources it resumed with (``--set resources.*`` may change them on resume).

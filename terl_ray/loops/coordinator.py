@@ -123,11 +123,9 @@ class Coordinator(PopulationLoop):
             test_every=c.test_every,
             copy_rule=c.copy_rule,
         )
-        # active_s: inside run_iteration; wait_s: blocked in gather.
         PopulationLoop.__init__(self, population, sinks)
         self.pso_rng = np.random.default_rng(np.random.SeedSequence([int(cfg.seed), 0x50_53_4F]))
         self.velocities: list[np.ndarray] | None = None  # created at the first PSO update
-        self.b_threads: int | None = None  # torch threads of b in stage 2 (give_cpus_to)
         self.max_episode_steps = (spec if spec is not None else check_env(cfg.env)).max_episode_steps
         # Updates each individual made, and as of its restore point (for `restore` events).
         self.updates_by = [0] * cfg.terl.pop_size
@@ -161,8 +159,7 @@ class Coordinator(PopulationLoop):
         return self.ctrl.done or self.stopped is not None
 
     def _iteration(self, ev: list[Event]) -> None:
-        self._emit_pending(ev)
-        self._flush_restores(ev)
+        self._flush(ev)
         if self.pop.n == 1 and self.b_threads is None:
             # One individual (the TD3 baseline) is the only one that ever trains: it takes
             # the CPUs it holds from the start, as b does in stage 2.
@@ -282,9 +279,7 @@ class Coordinator(PopulationLoop):
         # A new best keeps the actor it tested, fetched now while b still holds those
         # weights: one vector per new best, never per step.
         self.best.offer(self.last_test, lambda: self._call(b, "get_actor"))
-        self.num_tests += 1
-        self.last_test_t = self.ctrl.t
-        self.emit(rec, ev)
+        self.tested(rec, ev)
 
     def final_policy(self) -> tuple[np.ndarray, dict] | None:
         """What ``policy.pt`` holds now: b's actor, with ``which``, ``t``, ``individual``

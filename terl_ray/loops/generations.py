@@ -263,7 +263,6 @@ class GenerationLoop(PopulationLoop):
         self.t = 0
         self.started = False
         self.next_test_t = int(cfg.terl.test_every)
-        self.b_threads: int | None = None  # TERL's stage-2 threads; no such stage here
         self._batches = 0  # rollout batches in this generation (part of the episode keys)
         # The last round of tests (one record per deployed actor; the policy files).
         self.last_round: list[dict] = []
@@ -327,12 +326,10 @@ class GenerationLoop(PopulationLoop):
                                                        self.cfg.terl.test_episodes)]
             rec = self.test_record(1, index, returns, due=due, final=final,
                                    head={"actor": what, "generation": self.method.generation - 1}, tail=beside)
-            self.num_tests += 1
             summary = {"t": self.t, "return_mean": rec["return_mean"], "individual": int(index), "actor": what}
             self.best.offer(summary, actor)
             self.last_round.append(summary)
-            self.emit(rec, ev)
-        self.last_test_t = self.t
+            self.tested(rec, ev)
 
     def final_policy(self) -> tuple[np.ndarray, dict] | None:
         """What ``policy.pt`` holds now: the deployed actor (the method's first, e.g. ERL's

@@ -118,7 +118,7 @@ def test_ppo_runs_tests_deterministically_and_resumes(ray_session, tmp_path):
     # and the observation filter's statistics do not move.
     run = RLlibRun(small("ppo", total_steps=500), tmp_path / "probe")
     try:
-        run.step()
+        run.run_iteration()
         assert run.t == 250
         filt = run.tester._obs_filter(run.algo)
         pieces = [p for p in run.algo.env_runner._env_to_module.connectors if type(p).__name__ == "MeanStdFilter"]

@@ -42,9 +42,7 @@ class Toy(RunLoop):
             self._test(ev, due=due)
 
     def _test(self, ev, final=False, due=()):
-        self.emit(self.test_record(1, 0, [float(self.t), float(self.t + 2)], due=due, final=final), ev)
-        self.num_tests += 1
-        self.last_test_t = self.t
+        self.tested(self.test_record(1, 0, [float(self.t), float(self.t + 2)], due=due, final=final), ev)
 
     def save_checkpoint(self, run_dir):
         self.saved.append(self.t)
@@ -124,7 +122,7 @@ def test_loop_state_round_trips_and_queues_one_resumed_record(tmp_path):
     st = loop.loop_state()
     other = Toy(_cfg())
     other.t = 1200
-    other.load_loop_state(st, tmp_path)
+    other.load_loop_state(st)
     assert (other.num_events, other.num_tests, other.last_test_t, other.next_checkpoint_t) == (
         loop.num_events, loop.num_tests, loop.last_test_t, loop.next_checkpoint_t)
     assert other.wall_time() >= st["elapsed"]
@@ -146,8 +144,10 @@ def test_the_three_loops_share_the_base():
     assert issubclass(RLlibRun, RunLoop) and not issubclass(RLlibRun, PopulationLoop)
     # What the base writes once is nowhere written again.
     for cls in (Coordinator, GenerationLoop, RLlibRun):
-        for name in ("emit", "run", "run_iteration", "checkpoint", "checkpoint_due", "wall_time", "load_loop_state"):
+        for name in ("emit", "run", "run_iteration", "finish", "checkpoint", "checkpoint_due", "wall_time",
+                     "tests_due", "tested", "load_loop_state"):
             assert name not in vars(cls), f"{cls.__name__} redefines {name}"
+        assert "_iteration" in vars(cls) and "_test" in vars(cls)
 
 
 def _test(t, returns, **extra):
@@ -228,8 +228,7 @@ class PopToy(PopulationLoop):
 
     def _test(self, ev, final=False, due=()):
         returns = self._call(0, "test")
-        self.emit(self.test_record(1, 0, returns, due=due, final=final), ev)
-        self.last_test_t = self.t
+        self.tested(self.test_record(1, 0, returns, due=due, final=final), ev)
 
 
 def test_an_actor_restored_during_the_final_test_is_logged():
