@@ -374,9 +374,10 @@ def _train_return(result: dict, last: float | None) -> float | None:
     return v if np.isfinite(v) else last
 
 
-def untrusted(where: str | Path, what: str = "an RLlib checkpoint is made of pickles") -> CheckpointError:
+def untrusted(where: str | Path) -> CheckpointError:
     """The one-line refusal to read an RLlib checkpoint without ``--trust-checkpoint``."""
-    return CheckpointError(f"--resume {str(where)!r}: {what} (RLlib's own format and {BUFFER_FILE}: pickles), "
+    return CheckpointError(f"--resume {str(where)!r}: an RLlib checkpoint is made of pickles (RLlib's own format "
+                           f"and {BUFFER_FILE}), "
                            "which can run code when read; pass --trust-checkpoint (trust_checkpoint=True) if "
                            "nobody else could write this run folder")
 
@@ -479,7 +480,7 @@ class RLlibRun(RunLoop):
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
-        for old in list_checkpoints(self.run_dir)[: -self.cfg.keep_checkpoints]:
+        for old in list_checkpoints(run_dir)[: -self.cfg.keep_checkpoints]:
             shutil.rmtree(old, ignore_errors=True)
         self.timing["checkpoint_s"] += time.perf_counter() - t0
         return final

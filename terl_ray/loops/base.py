@@ -45,6 +45,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+import numpy as np
+
 from terl_ray.core.checkpoints import CHECKPOINT_PREFIX, begin_checkpoint, commit_checkpoint
 from terl_ray.core.errors import BufferLostError, NonFiniteError
 from terl_ray.core.policy import BestTest
@@ -135,8 +137,6 @@ class RunLoop:
         """A ``test`` record at the current step: ``kind, t, stage, individual``, the loop's
         ``head`` fields, ``returns, return_mean``, its ``tail`` fields, then ``due_t`` (the
         test points it stands for) and ``final`` where they apply."""
-        import numpy as np
-
         rec = {"kind": "test", "t": self.t, "stage": stage, "individual": int(individual), **(head or {}),
                "returns": returns, "return_mean": float(np.mean(returns)), **(tail or {})}
         if due:
