@@ -38,8 +38,25 @@ ALGORITHMS = ("terl", "td3")
 #: Columns of :func:`diagnostics_table`, in order.
 COLUMNS = ["env", "algorithm", "variant", "seed", "pop_size", "last_t", "stage2_t", "pso_stage1", "pso_stage2",
            "copies", "first_copy_t", "b_changes", "b_final", "b_since_t", "B_b_final", "updates_b",
-           "updates_b_stage1", "updates_total", "explorer_episodes_stage2", "explorer_best_stage2",
+           "updates_b_stage1", "updates_b_stage2", "updates_total", "updates_b_vs_td3", "stage2_steps",
+           "b_steps_stage2", "b_share_stage2", "explorer_episodes_stage2", "explorer_best_stage2",
            "explorer_mean_stage2", "run_dir"]
+
+#: What :func:`outcome_table` correlates with a run's final return: column -> what it is.
+OUTCOME_DIAGNOSTICS = {
+    "copies": "copies into b (stage 2)",
+    "b_share_stage2": "b's share of the stage-2 steps",
+    "updates_b_vs_td3": "b's updates / TD3's",
+    "stage2_t": "t of the stage switch",
+    "b_changes": "changes of b",
+}
+
+#: The fewest runs in each group for which :func:`copy_split_table` gives an interval.
+MIN_GROUP_FOR_CI = 3
+
+#: Columns of :func:`outcome_table` and :func:`copy_split_table`.
+OUTCOME_COLUMNS = ["diagnostic", "task", "n_runs", "n_counted", "rho", "ci_low", "ci_high"]
+SPLIT_COLUMNS = ["task", "n_zero", "n_some", "mean_zero", "mean_some", "p_some", "ci_low", "ci_high"]
 
 
 def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
@@ -51,9 +68,13 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
     copied into b (line 21) and ``first_copy_t``; ``b_changes`` how often the best
     individual changed after the first evaluation, ``b_final`` the last one and
     ``b_since_t`` the t from which it held; ``B_b_final`` its best-ever fitness at the end;
-    ``updates_b`` / ``updates_b_stage1`` / ``updates_total`` gradient updates (of the final
-    b, of it during stage 1, of all individuals); ``explorer_*_stage2`` the episodes of
-    individuals other than b in stage 2 (count, best and mean fitness).
+    ``updates_b`` / ``updates_b_stage1`` / ``updates_b_stage2`` / ``updates_total`` gradient
+    updates (of the final b, of it during stage 1 and stage 2, of all individuals);
+    ``stage2_steps`` the environment steps of stage-2 episodes, ``b_steps_stage2`` those of
+    b's own episodes and ``b_share_stage2`` their ratio (None without a stage 2);
+    ``explorer_*_stage2`` the episodes of individuals other than b in stage 2 (count, best
+    and mean fitness). ``updates_b_vs_td3`` is filled by :func:`diagnostics_table` (it needs
+    the TD3 runs of the task).
     """
     from terl_ray.core.outputs import events_path, read_events
 
@@ -74,6 +95,7 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
     copies: list[int] = []
     b_hist: list[tuple[int, int]] = []  # (t, b) each time b changed, from the first evaluation
     explorers: list[float] = []
+    steps2 = b_steps2 = 0
     stage2_t = None
     last_eval: dict | None = None
     last_t = 0
@@ -91,8 +113,12 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
             b = int(rec["b"])
             if not b_hist or b_hist[-1][1] != b:
                 b_hist.append((int(rec["t"]), b))
-            if int(rec.get("stage", 1)) == 2 and int(rec["individual"]) != b:
-                explorers.append(float(rec["fitness"]))
+            if int(rec.get("stage", 1)) == 2:
+                steps2 += int(rec.get("steps", 0))
+                if int(rec["individual"]) != b:
+                    explorers.append(float(rec["fitness"]))
+                else:
+                    b_steps2 += int(rec.get("steps", 0))
             last_eval = rec
         elif kind == "restore":
             i = int(rec["individual"])
@@ -127,7 +153,12 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
         "B_b_final": B_final,
         "updates_b": updates[b_final] if b_final is not None else None,
         "updates_b_stage1": updates_s1[b_final] if b_final is not None else None,
+        "updates_b_stage2": updates[b_final] - updates_s1[b_final] if b_final is not None else None,
         "updates_total": sum(updates),
+        "updates_b_vs_td3": None,
+        "stage2_steps": steps2 if stage2_t is not None else None,
+        "b_steps_stage2": b_steps2 if stage2_t is not None else None,
+        "b_share_stage2": b_steps2 / steps2 if stage2_t is not None and steps2 else None,
         "explorer_episodes_stage2": len(explorers),
         "explorer_best_stage2": max(explorers) if explorers else None,
         "explorer_mean_stage2": float(np.mean(explorers)) if explorers else None,
@@ -221,7 +252,120 @@ def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
     if df.empty:
         return df
     df["seed"] = df["seed"].astype("Int64")
+    # b's updates against a TD3 run's on the same task (the mean over the TD3 runs found):
+    # the share of a lone TD3 agent's training that TERL's final b got.
+    td3 = df[df["algorithm"] == "td3"].groupby("env")["updates_total"].mean()
+    df["updates_b_vs_td3"] = [r["updates_b"] / td3[r["env"]] if r["algorithm"] == "terl" and r["env"] in td3
+                              and td3[r["env"]] > 0 and r["updates_b"] is not None else None
+                              for _, r in df.iterrows()]
     return df.sort_values(["env", "algorithm", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+
+
+def _with_outcome(diag: pd.DataFrame, scores: pd.DataFrame) -> pd.DataFrame:
+    """The TERL rows of ``diag`` with each run's ``score`` (``scores``: run_dir, score)."""
+    terl = diag[(diag["algorithm"] == "terl") & (diag["variant"] == "terl")]
+    sc = scores.drop_duplicates("run_dir").set_index("run_dir")["score"]
+    out = terl.assign(score=terl["run_dir"].map(sc).astype(float))
+    return out[np.isfinite(out["score"])]
+
+
+def outcome_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None = None,
+                  seed: int | None = None) -> pd.DataFrame:
+    """Does any event-log count go with how a TERL run ended? For each of
+    :data:`OUTCOME_DIAGNOSTICS`, Spearman's rho between it and the run's final return over the
+    TERL runs (the paper preset's, variant 'terl') of each task, then pooled over the tasks
+    (:func:`terl_ray.analysis.stats.stratified_spearman`: the per-task rho weighted by runs,
+    over the tasks where both vary), each with its 95% bootstrap CI (runs resampled within
+    each task). ``diag``: :func:`diagnostics_table`; ``scores``: run_dir and score (the
+    report's final returns). A correlation over runs, not a cause: a run that finds a good
+    policy early may make fewer copies because its b is hard to beat.
+
+    Columns :data:`OUTCOME_COLUMNS`: ``n_runs`` the TERL runs with the diagnostic known,
+    ``n_counted`` those of tasks where it varies (NaN rho when none)."""
+    from terl_ray.analysis import stats
+
+    reps = stats.BOOTSTRAP_REPS if reps is None else reps
+    seed = stats.BOOTSTRAP_SEED if seed is None else seed
+    d = _with_outcome(diag, scores)
+    rows = []
+    tasks = list(dict.fromkeys(d["env"]))
+    for col in OUTCOME_DIAGNOSTICS:
+        known = d[pd.notna(d[col])]
+        for task in tasks + ([stats.ALL_TASKS] if len(tasks) > 1 else []):
+            g = known if task == stats.ALL_TASKS else known[known["env"] == task]
+            if g.empty:
+                continue
+            rho, lo, hi, n = stats.spearman_ci(g[col].astype(float), g["score"], g["env"], reps, seed)
+            rows.append({"diagnostic": col, "task": task, "n_runs": len(g), "n_counted": n, "rho": rho,
+                         "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(rows, columns=OUTCOME_COLUMNS)
+
+
+def copy_split_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None = None,
+                     seed: int | None = None) -> pd.DataFrame:
+    """Per task, the TERL runs (variant 'terl') whose stage 2 made no copy into b against those
+    that made at least one: how many, their mean final return, and P(some > zero), the
+    probability that a run with copies ended above a run without (rliable's probability of
+    improvement with its 95% stratified-bootstrap CI; NaN where one group is empty, and NaN
+    bounds where one has fewer than :data:`MIN_GROUP_FOR_CI` runs).
+    Runs that never reached stage 2 are left out. Columns :data:`SPLIT_COLUMNS`."""
+    from terl_ray.analysis import stats
+
+    reps = stats.BOOTSTRAP_REPS if reps is None else reps
+    seed = stats.BOOTSTRAP_SEED if seed is None else seed
+    d = _with_outcome(diag, scores)
+    d = d[pd.notna(d["stage2_t"])]
+    rows = []
+    for task in dict.fromkeys(d["env"]):
+        g = d[d["env"] == task]
+        zero = g[g["copies"] == 0]["score"].to_numpy(float)
+        some = g[g["copies"] > 0]["score"].to_numpy(float)
+        p = lo = hi = float("nan")
+        if len(zero) and len(some):
+            p, lo, hi = stats.improvement_ci(some, zero, reps, seed)
+            if min(len(zero), len(some)) < MIN_GROUP_FOR_CI:  # a resample of 1 or 2 runs is no interval
+                lo = hi = float("nan")
+        rows.append({"task": task, "n_zero": len(zero), "n_some": len(some),
+                     "mean_zero": float(zero.mean()) if len(zero) else float("nan"),
+                     "mean_some": float(some.mean()) if len(some) else float("nan"),
+                     "p_some": p, "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(rows, columns=SPLIT_COLUMNS)
+
+
+def _num(v: float, fmt: str) -> str:
+    return "–" if v is None or not np.isfinite(v) else fmt.format(v)
+
+
+def outcome_markdown(outcome: pd.DataFrame, split: pd.DataFrame) -> str:
+    """The two tables of :func:`outcome_table` and :func:`copy_split_table` as Markdown."""
+    if outcome.empty:
+        return "_(no TERL run with an event log and a final return)_\n"
+    tasks = list(dict.fromkeys(outcome["task"]))
+    lines = ["| diagnostic | " + " | ".join(tasks) + " |", "|---|" + "---:|" * len(tasks)]
+    for col, name in OUTCOME_DIAGNOSTICS.items():
+        cells = []
+        for task in tasks:
+            r = outcome[(outcome["diagnostic"] == col) & (outcome["task"] == task)]
+            if r.empty:
+                cells.append("–")
+                continue
+            r = r.iloc[0]
+            if not np.isfinite(r["rho"]):
+                cells.append(f"– (constant, n = {int(r['n_runs'])})")
+                continue
+            cells.append(f"{r['rho']:+.2f} [{_num(r['ci_low'], '{:+.2f}')}, {_num(r['ci_high'], '{:+.2f}')}] "
+                         f"(n = {int(r['n_counted'])})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    out = "\n".join(lines) + "\n"
+    if not split.empty:
+        out += ("\n| task | runs with no stage-2 copy: n, mean final | with copies: n, mean final | "
+                "P(with > without) [95% CI] |\n|---|---:|---:|---:|\n")
+        for _, r in split.iterrows():
+            p = ("–" if not np.isfinite(r["p_some"]) else
+                 f"{r['p_some']:.2f} [{_num(r['ci_low'], '{:.2f}')}, {_num(r['ci_high'], '{:.2f}')}]")
+            out += (f"| {r['task']} | {int(r['n_zero'])}, {_num(r['mean_zero'], '{:.1f}')} | "
+                    f"{int(r['n_some'])}, {_num(r['mean_some'], '{:.1f}')} | {p} |\n")
+    return out
 
 
 def _cell(v: Any, fmt: str = "{:,}") -> str:
@@ -238,8 +382,8 @@ def markdown(df: pd.DataFrame) -> str:
         return "_(no TERL or TD3 run with an event log)_\n"
     lines = ["| environment | arm | seed | stage 2 from t | PSO (stage 1 / 2) | copies into b (first t) | "
              "b changes, final b (since t) | B[b] at the end | updates of b (stage 1) | all updates | "
-             "stage-2 explorer episodes: best, mean |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "b's share of stage-2 steps | b's updates / TD3's | stage-2 explorer episodes: best, mean |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for _, r in df.iterrows():
         arm = "TERL" if r["algorithm"] == "terl" else "TD3"
         copies = _cell(r["copies"]) + (f" ({_cell(r['first_copy_t'])})" if r["copies"] else "")
@@ -250,12 +394,14 @@ def markdown(df: pd.DataFrame) -> str:
             f"{r['pso_stage1']} / {r['pso_stage2']} | {copies} | "
             f"{r['b_changes']}, {_cell(r['b_final'], '{}')} ({_cell(r['b_since_t'])}) | "
             f"{_cell(r['B_b_final'], '{:.1f}')} | {_cell(r['updates_b'])} ({_cell(r['updates_b_stage1'])}) | "
-            f"{_cell(r['updates_total'])} | {expl} |")
+            f"{_cell(r['updates_total'])} | {_cell(r['b_share_stage2'], '{:.0%}')} | "
+            f"{_cell(r['updates_b_vs_td3'], '{:.2f}')} | {expl} |")
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["ALGORITHMS", "COLUMNS", "COPY_RULES", "copy_counts", "copy_rule_table", "diagnostics_table", "main", "markdown",
-           "run_diagnostics"]
+__all__ = ["ALGORITHMS", "COLUMNS", "COPY_RULES", "OUTCOME_COLUMNS", "OUTCOME_DIAGNOSTICS", "SPLIT_COLUMNS",
+           "copy_counts", "copy_rule_table", "copy_split_table", "diagnostics_table", "main", "markdown",
+           "outcome_markdown", "outcome_table", "run_diagnostics"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,13 +16,21 @@ report folder gets:
     fig_interval_estimates.png the IQMs and their CIs
     fig_performance_profiles.png  fraction of runs above each score, with CI bands
     fig3_learning_curves.png   Figure 3: test return vs environment steps, mean over seeds
-                               with a ± sample std band, one colour per algorithm
+                               with its 95% bootstrap CI band, one colour per algorithm, and
+                               the published TD3 at the budget where one is on record
     fig4_exploration_stage.png Figure 4: TERL's best individual during the exploration stage
                                (one line per seed) against TD3 over as many steps
-    fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only (and own-best)
+    fig5_ablation.png          Figure 5: TERL vs exploration-only vs exploitation-only (and own-best),
+                               TD3 beside them where it ran on the same tasks
     table_ablation.md/.csv     the final returns of the Figure 5 variants
+    stats_ablation_iqm.csv     IQMs [95% CI] of TERL, the variants and TD3 on the ablation tasks
+    stats_ablation_improvement.csv  P(TERL > variant) with its CI
     diagnostics.csv            TERL/TD3 runs' event logs in numbers: stage switch, PSO, copies
-                               into b, changes of b, updates (analysis.diagnostics)
+                               into b, changes of b, updates, b's share of stage 2
+                               (analysis.diagnostics)
+    diagnostics_outcome.csv    Spearman's rho of each of those counts with TERL's final return,
+                               per task and pooled, with 95% CIs; diagnostics_copies.csv: TERL
+                               runs with and without stage-2 copies into b
     runs.csv                   one row per run folder found
     results.parquet            the tidy frame of every test (results.load_runs)
     report.md                  all of it, with notes on what is missing
@@ -57,8 +65,9 @@ import numpy as np
 import pandas as pd
 
 from terl_ray.analysis.diagnostics import COLUMNS as DIAG_COLUMNS
-from terl_ray.analysis.diagnostics import diagnostics_table
+from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_split_table, diagnostics_table
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
+from terl_ray.analysis.diagnostics import outcome_markdown, outcome_table
 from terl_ray.analysis import stats
 from terl_ray.analysis.results import ABLATIONS, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
@@ -141,6 +150,10 @@ FILES = {
     "fig_intervals": "fig_interval_estimates.png",
     "fig_profiles": "fig_performance_profiles.png",
     "diagnostics_csv": "diagnostics.csv",
+    "outcome_csv": "diagnostics_outcome.csv",
+    "copies_csv": "diagnostics_copies.csv",
+    "abl_iqm_csv": "stats_ablation_iqm.csv",
+    "abl_poi_csv": "stats_ablation_improvement.csv",
     "runs_csv": "runs.csv",
     "parquet": "results.parquet",
     "report": "report.md",
@@ -414,11 +427,14 @@ def common_grid(runs: Sequence[pd.DataFrame]) -> np.ndarray:
     return ts[(ts >= lo) & (ts <= hi)]
 
 
-def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None) -> pd.DataFrame:
-    """Mean and sample std (ddof 1; NaN for one run) over runs of the test return, per env
-    and variant, on each group's :func:`common_grid`: every run's tests linearly
-    interpolated onto the same steps, so each point averages the runs at one step count.
-    Columns: env, variant, t, mean, std, n_runs."""
+def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None, reps: int = stats.BOOTSTRAP_REPS,
+                    seed: int = stats.BOOTSTRAP_SEED) -> pd.DataFrame:
+    """Mean, sample std (ddof 1) and the 95% bootstrap CI of the mean
+    (:func:`terl_ray.analysis.stats.mean_band`, ``reps`` replications, seeded ``seed``) over
+    runs of the test return, per env and variant, on each group's :func:`common_grid`: every
+    run's tests linearly interpolated onto the same steps, so each point averages the runs at
+    one step count. One run has NaN std and CI. Columns: env, variant, t, mean, std, ci_low,
+    ci_high, n_runs."""
     out = []
     sub = df if variants is None else df[df["variant"].isin(list(variants))]
     for (env, var), g in sub.groupby(["env", "variant"], sort=False):
@@ -428,9 +444,10 @@ def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None) -> 
             continue
         ys = np.stack([np.interp(grid, r["t"].to_numpy(float), r["return_mean"].to_numpy(float)) for r in runs])
         sd = ys.std(0, ddof=1) if len(runs) > 1 else np.full(len(grid), np.nan)
-        out.append(pd.DataFrame({"env": env, "variant": var, "t": grid, "mean": ys.mean(0),
-                                 "std": sd, "n_runs": len(runs)}))
-    cols = ["env", "variant", "t", "mean", "std", "n_runs"]
+        mean, lo, hi = stats.mean_band(ys, reps, seed)
+        out.append(pd.DataFrame({"env": env, "variant": var, "t": grid, "mean": mean,
+                                 "std": sd, "ci_low": lo, "ci_high": hi, "n_runs": len(runs)}))
+    cols = ["env", "variant", "t", "mean", "std", "ci_low", "ci_high", "n_runs"]
     return pd.concat(out, ignore_index=True)[cols] if out else pd.DataFrame(columns=cols)
 
 
@@ -485,7 +502,12 @@ def _steps_formatter(ax) -> None:
     ax.xaxis.set_major_formatter(FuncFormatter(f))
 
 
-def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2: float | None) -> None:
+#: The line drawn at the published TD3 score of a task at the runs' budget (stats.PUBLISHED_TD3).
+ANCHOR_LABEL = "published TD3 at {budget} steps (Fujimoto et al. 2018)"
+
+
+def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2: float | None,
+                anchor: tuple[float, float] | None = None) -> None:
     for var in variant_order(curves["variant"]):
         c = curves[(curves["env"] == env) & (curves["variant"] == var)]
         if c.empty:
@@ -493,9 +515,12 @@ def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2
         n = int(c["n_runs"].iloc[0])
         ax.plot(c["t"], c["mean"], color=cols[var], lw=1.8, label=f"{label(var)} (n={n})")
         if n > 1:
-            ax.fill_between(c["t"], c["mean"] - c["std"], c["mean"] + c["std"], color=cols[var], alpha=0.2, lw=0)
+            ax.fill_between(c["t"], c["ci_low"], c["ci_high"], color=cols[var], alpha=0.2, lw=0)
     if stage2 is not None and not math.isnan(stage2):
         ax.axvline(stage2, color="grey", ls="--", lw=1, label="TERL stage 2 begins")
+    if anchor is not None:
+        budget, score = anchor
+        ax.axhline(score, color="black", ls=":", lw=1.2, label=ANCHOR_LABEL.format(budget=f"{int(budget):,}"))
     ax.set_title(env)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("test return")
@@ -504,11 +529,23 @@ def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2
     ax.legend(fontsize=8, loc="best")
 
 
-def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str):
-    """Learning curves (mean ± sample std over seeds) of ``variants``, one subplot per env.
-    Returns (figure or None, notes)."""
+def published_anchor(df: pd.DataFrame, env: str) -> tuple[float, float] | None:
+    """(budget, score) of the published TD3 at the budget of ``env``'s runs in ``df``, or None
+    when none is on record for that budget (:data:`terl_ray.analysis.stats.PUBLISHED_TD3`)."""
+    budget = df[df["env"] == env]["total_steps"].max()
+    if pd.isna(budget):
+        return None
+    score = stats.PUBLISHED_TD3.get(int(round(float(budget))), {}).get(env_base(env))
+    return None if score is None else (float(budget), float(score))
+
+
+def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str,
+                           reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED):
+    """Learning curves (mean over seeds with its 95% bootstrap CI band) of ``variants``, one
+    subplot per env, with the published TD3 at the runs' budget as a dotted line where one is
+    on record. Returns (figure or None, notes)."""
     notes: list[str] = []
-    curves = learning_curves(df, variants)
+    curves = learning_curves(df, variants, reps, seed)
     if curves.empty:
         return None, ["no runs of these variants to draw"]
     envs = env_order(curves["env"])
@@ -516,13 +553,13 @@ def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str
     fig, axes = _grid(len(envs))
     for ax, env in zip(axes, envs):
         s2 = df[(df["env"] == env) & (df["variant"] == "terl")].groupby("run_dir")["stage2_t"].first().dropna()
-        _curve_axes(ax, curves, env, cols, float(s2.median()) if len(s2) else None)
+        _curve_axes(ax, curves, env, cols, float(s2.median()) if len(s2) else None, published_anchor(df, env))
     fig.suptitle(title)
     fig.tight_layout()
     single = curves.groupby(["env", "variant"])["n_runs"].first()
     for (env, var), n in single.items():
         if n == 1:
-            notes.append(f"{env}: {label(var)} has a single run, so its curve has no ± sample std band")
+            notes.append(f"{env}: {label(var)} has a single run, so its curve has no CI band")
     return fig, notes
 
 
@@ -625,10 +662,13 @@ def stat_variants(variants: Sequence[str]) -> list[str]:
     return [v for v in main_variants(variants) if not is_biased(v) and not is_recorded_only(v)]
 
 
-def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED) -> Statistics:
-    """IQMs with CIs, P(TERL > X) with CIs and the power lines, for the final return and the
-    late-training average of every compared variant (:func:`stat_variants`)."""
-    variants = stat_variants(df["variant"])
+def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED,
+               variants: Sequence[str] | None = None, power: bool = True) -> Statistics:
+    """IQMs with CIs, P(TERL > X) with CIs and (with ``power``) the power lines, for the final
+    return and the late-training average of ``variants`` (default: every compared variant,
+    :func:`stat_variants`; the ablation section passes TERL, its variants and TD3)."""
+    variants = stat_variants(df["variant"]) if variants is None else [v for v in variant_order(variants)
+                                                                       if v in set(df["variant"])]
     frames = {"final": run_scores(df), "late": run_scores(df, LATE_FRACTION)}
     frames = {k: f[f["variant"].isin(variants)].reset_index(drop=True) for k, f in frames.items()}
     dropped = []
@@ -646,7 +686,7 @@ def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = s
     else:
         poi = pd.DataFrame(columns=stats.POI_COLUMNS)
         notes.append("no TERL runs: no probability of improvement P(TERL > X)")
-    power = stats.power_table(frames, tasks)
+    power = stats.power_table(frames, tasks) if power else pd.DataFrame(columns=stats.POWER_COLUMNS)
     return Statistics(frames=frames, tasks=tasks, variants=variants, iqm=iqm, improvement=poi, power=power,
                       reps=reps, seed=seed, notes=notes)
 
@@ -931,6 +971,9 @@ class Report:
     diagnostics: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=DIAG_COLUMNS))
     notes: dict[str, list[str]] = field(default_factory=dict)  # section -> notes
     stats: Statistics | None = None
+    ablation_stats: Statistics | None = None  # TERL, its variants and TD3 on the ablation tasks
+    outcome: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=OUTCOME_COLUMNS))
+    copy_split: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=SPLIT_COLUMNS))
 
     def show(self, key: str):
         """An IPython display object for a notebook: ``rep.show("fig3")`` is the figure as a
@@ -962,18 +1005,58 @@ def main_variants(variants: Sequence[str]) -> list[str]:
     return [v for v in variant_order(variants) if v not in ABLATIONS]
 
 
+def parse_seeds(text: str) -> list[int]:
+    """'0-4' -> [0, 1, 2, 3, 4]; '0,2,5-6' -> [0, 2, 5, 6]. ValueError on anything else."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, dash, hi = part.partition("-")
+        if not lo.isdigit() or (dash and not hi.isdigit()):
+            raise ValueError(f"{text!r}: write non-negative integers and ranges, e.g. 0-4 or 0,2,5-6")
+        a, b = int(lo), int(hi) if dash else int(lo)
+        if b < a:
+            raise ValueError(f"{text!r}: the range {part} runs backwards (write {b}-{a})")
+        out += range(a, b + 1)
+    return sorted(set(out))
+
+
+def select_runs(df: pd.DataFrame, runs: pd.DataFrame, seeds: Sequence[int] | None = None,
+                envs: Sequence[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame, list[str]]:
+    """Keep the runs of ``seeds`` and ``envs`` (None: all). Returns (df, runs, notes); a
+    selection that names an environment without runs, or leaves no run, raises NoRunsError
+    naming what there is."""
+    notes = []
+    if envs is not None:
+        missing = [e for e in envs if e not in set(df["env"])]
+        if missing:
+            raise NoRunsError(f"no runs of {', '.join(missing)} here; the runs are of "
+                              f"{', '.join(env_order(df['env']))} (--envs takes those names)")
+        df, runs = df[df["env"].isin(list(envs))], runs[runs["env"].isin(list(envs))]
+        notes.append(f"only the runs of {', '.join(envs)} (`--envs`)")
+    if seeds is not None:
+        df = df[df["seed"].isin(list(seeds))]
+        runs = runs[runs["seed"].isin(list(seeds))]
+        if df.empty:
+            raise NoRunsError(f"no runs of seed(s) {', '.join(map(str, seeds))} here (--seeds)")
+        notes.append(f"only seeds {', '.join(map(str, seeds))} (`--seeds`)")
+    return df.reset_index(drop=True), runs.reset_index(drop=True), notes
+
+
 def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.BOOTSTRAP_REPS,
-          seed: int = stats.BOOTSTRAP_SEED) -> Report:
+          seed: int = stats.BOOTSTRAP_SEED, seeds: Sequence[int] | None = None,
+          envs: Sequence[str] | None = None) -> Report:
     """Load the runs under ``paths`` (or use ``df``) and build every table and figure;
-    ``reps`` and ``seed`` are the bootstrap's (:mod:`terl_ray.analysis.stats`)."""
+    ``reps`` and ``seed`` are the bootstrap's (:mod:`terl_ray.analysis.stats`); ``seeds`` and
+    ``envs`` keep only those runs (:func:`select_runs`)."""
     if df is None:
         df = load_runs(*paths)
         runs = list_runs(*paths)
     else:
         runs = df.groupby("run_dir", as_index=False).first()
+    df, runs, selected = select_runs(df, runs, seeds, envs)
     if reps < 1:
         raise ValueError(f"the bootstrap needs at least 1 replication, got {reps}")
-    notes: dict[str, list[str]] = {"runs": [], "table": [], "fig3": [], "fig4": [], "fig5": []}
+    notes: dict[str, list[str]] = {"runs": list(selected), "table": [], "fig3": [], "fig4": [], "fig5": []}
     variants = variant_order(df["variant"])
     main = main_variants(variants)
 
@@ -1039,7 +1122,8 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     fig_int, fig_prof = figure_intervals(st), figure_profiles(st)
     # ----- Figure 3
     curve_vs = [v for v in main if not is_biased(v)]
-    fig3, n3 = figure_learning_curves(df, curve_vs, "Learning curves (mean ± sample std over seeds)") if main else (
+    fig3, n3 = figure_learning_curves(df, curve_vs, "Learning curves (mean over seeds, 95% CI band)",
+                                      reps, seed) if main else (
         None, ["no runs of the compared algorithms"])
     if (fin_runs["end"] == "short").any():
         n3.append("a group's curve ends at its earliest last test, so a run that ended short of its budget "
@@ -1053,8 +1137,10 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     abl_envs = [env for env in env_order(df["env"])
                 if len(set(df[(df["env"] == env)]["variant"]) & set(terl_variants)) >= 2
                 and set(df[df["env"] == env]["variant"]) & set(ABLATIONS)]
-    ablation = final_table(df[df["env"].isin(abl_envs)], terl_variants) if abl_envs else final_table(df.iloc[0:0])
+    fig5_vs = terl_variants + (["td3"] if "td3" in variants else [])
+    ablation = final_table(df[df["env"].isin(abl_envs)], fig5_vs) if abl_envs else final_table(df.iloc[0:0])
     ablation_md = markdown_table(ablation)
+    abl_st = None
     if not abl_envs:
         fig5 = None
         if set(variants) & set(ABLATIONS):
@@ -1064,8 +1150,10 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
             notes["fig5"].append("no ablation runs: make them with `--ratio 1.0` (exploration only) and "
                                  "`--ratio 0.0` (exploitation only) beside the default-ratio TERL runs")
     else:
-        fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], terl_variants,
-                                          "Ablation: TERL vs its single-stage variants and copy rules (mean ± sample std over seeds)")
+        abl_st = statistics(df[df["env"].isin(abl_envs)], reps, seed, variants=fig5_vs, power=False)
+        fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], fig5_vs,
+                                          "Ablation: TERL vs its single-stage variants and copy rules "
+                                          "(mean over seeds, 95% CI band)", reps, seed)
         notes["fig5"] += n5
         for env in env_order(df["env"]):
             have = set(df[df["env"] == env]["variant"])
@@ -1078,10 +1166,15 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     # ----- what the event logs say (TERL / TD3 runs)
     have_logs = [rd for rd in runs["run_dir"] if is_run_dir(rd)]  # a frame given as df may name none
     diagnostics = diagnostics_table(*have_logs) if have_logs else pd.DataFrame(columns=DIAG_COLUMNS)
+    finals = st.frames["final"]
+    outcome = outcome_table(diagnostics, finals, reps, seed) if not diagnostics.empty else None
+    split = copy_split_table(diagnostics, finals, reps, seed) if not diagnostics.empty else None
     return Report(df=df, runs=runs, table=table, table_md=table_md, late=late, late_md=late_md,
                   ablation=ablation, ablation_md=ablation_md,
                   figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_intervals": fig_int, "fig_profiles": fig_prof},
-                  notes=notes, diagnostics=diagnostics, stats=st)
+                  notes=notes, diagnostics=diagnostics, stats=st, ablation_stats=abl_st,
+                  outcome=pd.DataFrame(columns=OUTCOME_COLUMNS) if outcome is None else outcome,
+                  copy_split=pd.DataFrame(columns=SPLIT_COLUMNS) if split is None else split)
 
 
 def _notes_md(notes: list[str]) -> str:
@@ -1186,17 +1279,22 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
     sections = [
         ("fig3", "Figure 3: learning curves",
          "Test return against environment steps (all individuals' steps count for TERL); mean over seeds "
-         "with a ± sample std (n − 1) band (n in the legend), read at common steps: each run's tests are "
+         "with its 95% bootstrap CI band (n in the legend; runs resampled at each step, percentile method, "
+         "the report's replications and seed), read at common steps: each run's tests are "
          "interpolated linearly onto one grid per algorithm and task (the union of their test steps from "
          "the latest first test to the earliest last test, never extrapolated), so every point averages "
          "the runs at the same step count. The dashed line is where TERL's exploitation stage began "
-         "(median over its runs). ERL-Re2's better of two is not drawn."),
+         "(median over its runs); the dotted line is the published TD3 (Fujimoto et al. 2018) at the runs' "
+         "budget, where one is on record (300,000 steps: the anchor of the normalised scores). ERL-Re2's "
+         "better of two is not drawn."),
         ("fig4", "Figure 4: the exploration stage",
          "TERL's best individual (the one tested) during the exploration stage only (tests with t before "
          "stage 2 began), one line per seed, against single TD3 agents over the same number of steps."),
         ("fig5", "Figure 5: ablation",
          "TERL (ratio 0.25) against exploration only (ratio 1.0: stage 2 never starts) and exploitation "
-         "only (ratio 0.0: only one individual is ever trained); mean ± sample std (n − 1) over seeds."),
+         "only (ratio 0.0: only one individual is ever trained) and TERL with the copy rule own_best, with "
+         "TD3 as reference where it ran on these tasks; mean over seeds with its 95% bootstrap CI band, "
+         "read as in Figure 3, with the same dotted published-TD3 line."),
     ]
     for key, title, text in sections:
         out.append(f"## {title}\n")
@@ -1209,6 +1307,17 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
             out.append("Final returns of the ablation variants "
                        f"([{files['ablation_csv']}]({files['ablation_csv']})). {caption(rep.ablation)}\n")
             out.append(rep.ablation_md)
+            if rep.ablation_stats is not None and not rep.ablation_stats.iqm.empty:
+                out.append("The same runs in the statistics of the section above, on the ablation tasks only "
+                           "(so that every variant's aggregate is over the same tasks). CSV: "
+                           f"[{files['abl_iqm_csv']}]({files['abl_iqm_csv']}), "
+                           f"[{files['abl_poi_csv']}]({files['abl_poi_csv']}).\n")
+                for statistic, name in STATISTICS.items():
+                    out.append(f"IQM of the {name} [95% CI]:\n")
+                    out.append(iqm_markdown(rep.ablation_stats, statistic))
+                out.append("P(TERL > variant) [95% CI]:\n")
+                out.append(improvement_markdown(rep.ablation_stats))
+                out.append(_notes_md(rep.ablation_stats.notes))
         out.append(_notes_md(rep.notes[key]))
     if not rep.diagnostics.empty:
         out.append("## What the event logs say\n")
@@ -1217,9 +1326,25 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                    "into b (Algorithm 1, line 21); how often the best individual b changed, which one it was at "
                    "the end and from which t; its best-ever fitness B[b]; the gradient updates of that b (of "
                    "them, in stage 1) and of all individuals; and the episodes of the other individuals in "
-                   "stage 2 (their count, best and mean fitness). TD3 is one individual: b never changes. "
-                   f"CSV: [{files['diagnostics_csv']}]({files['diagnostics_csv']}).\n")
+                   "stage 2 (their count, best and mean fitness); b's share of the stage-2 environment steps "
+                   "(its own episodes' steps over all stage-2 episodes' steps); and b's updates against a TD3 "
+                   "run's on the same task (the mean over the TD3 runs found). TD3 is one individual: b never "
+                   f"changes. CSV: [{files['diagnostics_csv']}]({files['diagnostics_csv']}).\n")
         out.append(diagnostics_markdown(rep.diagnostics))
+        if not rep.outcome.empty:
+            out.append("### The event logs against the outcome\n")
+            out.append("Does any of those counts go with how a TERL run ended? Spearman's rank correlation rho "
+                       "between each count and the run's final return, over the TERL runs of each task (paper "
+                       "preset), and pooled over the tasks as the per-task rho weighted by runs (over the tasks "
+                       "where both vary, so that the tasks' different scales and counts do not make a "
+                       "correlation of their own), with 95% percentile-bootstrap CIs (runs resampled within "
+                       f"each task; none below {stats.MIN_RUNS_FOR_RHO_CI} runs). Then the runs whose stage 2 "
+                       "made no copy into b against those that made some. **Correlation over runs, not "
+                       "cause**: a run whose b found a good policy early can make fewer copies because its "
+                       "B[b] is hard to beat, and fewer copies need not make the run worse. CSV: "
+                       f"[{files['outcome_csv']}]({files['outcome_csv']}), "
+                       f"[{files['copies_csv']}]({files['copies_csv']}).\n")
+            out.append(outcome_markdown(rep.outcome, rep.copy_split))
     out.append("## Files\n")
     out.append(f"- [{files['runs_csv']}]({files['runs_csv']}): one row per run folder\n"
                f"- [{files['parquet']}]({files['parquet']}): every test of every run "
@@ -1256,6 +1381,12 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
             fig.savefig(path(key))
     if not rep.diagnostics.empty:
         rep.diagnostics.to_csv(path("diagnostics_csv"), index=False)
+    if not rep.outcome.empty:
+        rep.outcome.to_csv(path("outcome_csv"), index=False)
+        rep.copy_split.to_csv(path("copies_csv"), index=False)
+    if rep.ablation_stats is not None and not rep.ablation_stats.iqm.empty:
+        rep.ablation_stats.iqm.to_csv(path("abl_iqm_csv"), index=False)
+        rep.ablation_stats.improvement.to_csv(path("abl_poi_csv"), index=False)
     rep.runs.to_csv(path("runs_csv"), index=False)
     to_parquet(rep.df, path("parquet"))
     path("report").write_text(render_markdown(rep, FILES), encoding="utf-8")
@@ -1266,9 +1397,10 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
 
 
 def make_report(paths: Sequence[str | Path], out_dir: str | Path, reps: int = stats.BOOTSTRAP_REPS,
-                seed: int = stats.BOOTSTRAP_SEED) -> dict[str, Path]:
+                seed: int = stats.BOOTSTRAP_SEED, seeds: Sequence[int] | None = None,
+                envs: Sequence[str] | None = None) -> dict[str, Path]:
     """Load, build and write; returns the files written."""
-    return write_report(build(*paths, reps=reps, seed=seed), out_dir)
+    return write_report(build(*paths, reps=reps, seed=seed, seeds=seeds, envs=envs), out_dir)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1282,11 +1414,21 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"replications of every bootstrap interval (default {stats.BOOTSTRAP_REPS:,})")
     p.add_argument("--bootstrap-seed", type=int, default=stats.BOOTSTRAP_SEED, metavar="S",
                    help=f"seed of every bootstrap (default {stats.BOOTSTRAP_SEED})")
+    p.add_argument("--seeds", metavar="LIST", help="only these seeds, e.g. 0-4 or 0,2,5-6 (default: all)")
+    p.add_argument("--envs", metavar="ENV,...", help="only these environments, e.g. Hopper-v5,Walker2d-v5")
     args = p.parse_args(argv)
     if args.bootstrap_reps < 1:
         p.error(f"--bootstrap-reps must be at least 1, got {args.bootstrap_reps}")
     try:
-        written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed)
+        seeds = None if args.seeds is None else parse_seeds(args.seeds)
+    except ValueError as exc:
+        p.error(f"--seeds {exc}")
+    envs = None if args.envs is None else [e.strip() for e in args.envs.split(",") if e.strip()]
+    if envs is not None and not envs:
+        p.error("--envs: name at least one environment, e.g. --envs Hopper-v5,Walker2d-v5")
+    try:
+        written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed,
+                              seeds=seeds, envs=envs)
     except (NoRunsError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

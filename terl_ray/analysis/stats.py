@@ -259,6 +259,90 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTST
     return np.asarray(point["x"]), np.asarray(ci["x"][0]), np.asarray(ci["x"][1])
 
 
+def mean_band(curves: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+              size: float = CI_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean, lower, upper) at each step of a (runs x steps) matrix of learning curves: the
+    mean over runs with its 95% bootstrap CI, point by point (rliable's stratified bootstrap
+    with each step a stratum, so the runs are resampled at every step; percentile method).
+    One run gives no interval: lower = upper = NaN; so does a step where a run's test was not
+    finite (its mean is NaN too: the curve has a gap there)."""
+    library, _ = _rliable()
+    m = np.asarray(curves, dtype=float)
+    if m.ndim != 2 or m.shape[0] == 0 or m.shape[1] == 0:
+        raise ValueError(f"curves must be a non-empty (runs x steps) matrix, got shape {m.shape}")
+    mean = m.mean(axis=0)
+    lo, hi = np.full(m.shape[1], np.nan), np.full(m.shape[1], np.nan)
+    ok = np.isfinite(m).all(axis=0)
+    if m.shape[0] < 2 or not ok.any():
+        return mean, lo, hi
+    key = _memo_key("band", [m], reps, seed, size)
+    if key not in _MEMO:
+        with seeded(seed):
+            _, ci = library.get_interval_estimates({"x": m[:, ok]}, lambda x: x.mean(axis=0), reps=reps,
+                                                   confidence_interval_size=size)
+        lo[ok], hi[ok] = ci["x"][0], ci["x"][1]
+        _MEMO[key] = (mean, lo, hi)
+    return _MEMO[key]
+
+
+#: The fewest runs (of tasks where both variables vary) that :func:`spearman_ci` gives an
+#: interval for.
+MIN_RUNS_FOR_RHO_CI = 5
+
+
+def stratified_spearman(x: Sequence[float], y: Sequence[float], strata: Sequence) -> tuple[float, int]:
+    """(rho, n): Spearman's rank correlation of x and y within each stratum (task), pooled as
+    the mean of the per-stratum rho weighted by each stratum's runs, over the strata where
+    both x and y vary (a constant column has no rank order); n counts the runs of those
+    strata. (NaN, 0) when no stratum has two runs with varying x and y. With one stratum it
+    is plain Spearman's rho (``scipy.stats.spearmanr``, average ranks for ties)."""
+    from scipy.stats import spearmanr
+
+    x, y, s = np.asarray(x, float), np.asarray(y, float), np.asarray(strata)
+    total, n = 0.0, 0
+    for k in dict.fromkeys(s.tolist()):
+        sel = s == k
+        a, b = x[sel], y[sel]
+        if len(a) < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
+            continue
+        total += float(spearmanr(a, b).statistic) * len(a)
+        n += len(a)
+    return (total / n if n else float("nan")), n
+
+
+def spearman_ci(x: Sequence[float], y: Sequence[float], strata: Sequence | None = None,
+                reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+                size: float = CI_SIZE) -> tuple[float, float, float, int]:
+    """(rho, lower, upper, n) of :func:`stratified_spearman` with a percentile bootstrap CI:
+    the runs (x, y pairs) resampled with replacement within each stratum, ``reps`` times, from
+    ``numpy.random.default_rng(seed)``; a resample in which no stratum varies is left out.
+    Association over runs, not cause. NaN bounds when fewer than :data:`MIN_RUNS_FOR_RHO_CI`
+    runs count (a bootstrap of 3 or 4 pairs draws a handful of distinct rank orders, and its
+    interval would look sharper than the data are)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    s = np.zeros(len(x), int) if strata is None else np.asarray(strata)
+    if not (len(x) == len(y) == len(s)):
+        raise ValueError(f"x, y and strata need one value per run: {len(x)}, {len(y)}, {len(s)}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("x and y hold NaN or inf: every run needs finite values")
+    rho, n = stratified_spearman(x, y, s)
+    if n < MIN_RUNS_FOR_RHO_CI:
+        return rho, float("nan"), float("nan"), n
+    rng = np.random.default_rng(seed)
+    groups = [np.flatnonzero(s == k) for k in dict.fromkeys(s.tolist())]
+    draws = []
+    for _ in range(reps):
+        idx = np.concatenate([rng.choice(g, size=len(g), replace=True) for g in groups])
+        r, _n = stratified_spearman(x[idx], y[idx], s[idx])
+        if np.isfinite(r):
+            draws.append(r)
+    if not draws:
+        return rho, float("nan"), float("nan"), n
+    alpha = (1 - size) / 2
+    lo, hi = np.quantile(draws, [alpha, 1 - alpha])
+    return rho, float(lo), float(hi), n
+
+
 def _matrix(scores) -> np.ndarray:
     m = np.asarray(scores, dtype=float)
     if m.ndim == 1:

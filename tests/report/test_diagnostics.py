@@ -19,8 +19,8 @@ import yaml
 from terl_ray.analysis.diagnostics import COLUMNS, diagnostics_table, markdown, run_diagnostics
 
 
-def _ev(t, ind, fit, B, b, stage=1, trained=None, updates=0, copied=False):
-    return {"kind": "evaluation", "t": t, "stage": stage, "individual": ind, "fitness": fit, "steps": 100,
+def _ev(t, ind, fit, B, b, stage=1, trained=None, updates=0, copied=False, steps=100):
+    return {"kind": "evaluation", "t": t, "stage": stage, "individual": ind, "fitness": fit, "steps": steps,
             "B": B, "b": b, "e": ind, "copied_to_best": copied, "trained": trained, "updates": updates}
 
 
@@ -41,6 +41,7 @@ def _hand_run(path, algo="terl"):
         _ev(400, 0, -300.0, [-450.0, -300.0], 1, stage=2, trained=1, updates=100, copied=True),
         {"kind": "pso", "t": 400, "stage": 2, "gbest": 1},
         {"kind": "pso", "t": 450, "stage": 2, "gbest": 1},
+        _ev(450, 1, -320.0, [-450.0, -300.0], 1, stage=2, trained=1, updates=50, steps=50),  # b's own episode
         _ev(500, 0, -350.0, [-450.0, -300.0], 1, stage=2, trained=1, updates=100),
         {"kind": "test", "t": 500, "stage": 2, "individual": 1, "return_mean": -300.0},
     ]
@@ -54,9 +55,12 @@ def test_hand_counted_log(tmp_path):
         "algorithm": "terl", "seed": 3, "pop_size": 2, "last_t": 500, "stage2_t": 300,
         "pso_stage1": 1, "pso_stage2": 2, "copies": 1, "first_copy_t": 400,
         "b_changes": 1, "b_final": 1, "b_since_t": 200, "B_b_final": -300.0,
-        # individual 1 trained 100 in stage 1 and 2 x 100 in stage 2; individual 0 trained
-        # 100 and lost 40 of them to a restore.
-        "updates_b": 300, "updates_b_stage1": 100, "updates_total": 360,
+        # individual 1 trained 100 in stage 1 and 100 + 50 + 100 in stage 2; individual 0
+        # trained 100 and lost 40 of them to a restore.
+        "updates_b": 350, "updates_b_stage1": 100, "updates_b_stage2": 250, "updates_total": 410,
+        # stage 2: explorer episodes of 100 and 100 steps, b's own of 50
+        "stage2_steps": 250, "b_steps_stage2": 50, "b_share_stage2": 0.2,
+        "updates_b_vs_td3": None,  # filled by diagnostics_table, from the TD3 runs beside
         "explorer_episodes_stage2": 2, "explorer_best_stage2": -300.0, "explorer_mean_stage2": -325.0,
     }
     assert {k: d[k] for k in expected} == expected
@@ -79,7 +83,23 @@ def test_gzipped_log_reads_the_same_and_other_folders_give_none(tmp_path):
     df = diagnostics_table(tmp_path)  # plain only: erl is not TERL/TD3, gz has no log now
     assert list(df.columns) == COLUMNS and len(df) == 1 and df.iloc[0]["copies"] == 1
     md = markdown(df)
-    assert "| 300 | 1 / 2 | 1 (400) | 1, 1 (200) | -300.0 | 300 (100) | 360 | 2: -300.0, -325.0 |" in md
+    assert "| 300 | 1 / 2 | 1 (400) | 1, 1 (200) | -300.0 | 350 (100) | 410 | 20% | – | 2: -300.0, -325.0 |" in md
+
+
+def test_b_updates_against_td3_are_the_mean_over_the_td3_runs_of_the_task(tmp_path):
+    _hand_run(tmp_path / "terl")
+    for k, updates in enumerate((600, 800)):  # two TD3 runs of the same task: mean 700 updates
+        d = tmp_path / f"td3-{k}"
+        d.mkdir()
+        (d / "config.yaml").write_text(yaml.safe_dump({"algo": "td3", "env": "Pendulum-v1", "seed": k,
+                                                       "total_steps": 1000}))
+        (d / "tests.csv").write_text("t,stage,individual,return_mean\n1000,1,0,-200.0\n")
+        recs = [_ev(1000, 0, -200.0, [-200.0], 0, trained=0, updates=updates, steps=1000)]
+        (d / "events.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    df = diagnostics_table(tmp_path).set_index("algorithm")
+    assert df.loc["terl", "updates_b_vs_td3"] == pytest.approx(350 / 700)
+    assert df.loc["td3", "updates_b_vs_td3"].isna().all()  # TD3's own rows compare with nothing
+    assert (df.loc["td3", "b_share_stage2"].isna()).all()  # no stage 2
 
 
 def test_a_real_run_agrees_with_the_state_it_ended_in(tmp_path):
@@ -118,3 +138,11 @@ def test_a_real_run_agrees_with_the_state_it_ended_in(tmp_path):
     stage2_evals = [e for e in events if e["kind"] == "evaluation" and e["stage"] == 2]
     assert d["copies"] == sum(bool(e.get("copied_to_best")) for e in events if e["kind"] == "evaluation")
     assert d["explorer_episodes_stage2"] == sum(e["individual"] != e["b"] for e in stage2_evals) > 0
+    # Every environment step is in one evaluated episode: stage 1's and stage 2's add up to t.
+    stage1_steps = sum(e["steps"] for e in events if e["kind"] == "evaluation" and e["stage"] == 1)
+    assert stage1_steps + d["stage2_steps"] == coord.ctrl.t
+    # b never changes in stage 2: its steps there are those of the final b's episodes
+    assert d["b_steps_stage2"] == sum(e["steps"] for e in stage2_evals if e["individual"] == coord.ctrl.b)
+    assert 0 <= d["b_steps_stage2"] < d["stage2_steps"]
+    assert d["b_share_stage2"] == pytest.approx(d["b_steps_stage2"] / d["stage2_steps"])
+    assert d["updates_b_stage1"] + d["updates_b_stage2"] == learner_updates[coord.ctrl.b]

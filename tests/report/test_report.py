@@ -74,7 +74,7 @@ def test_diagnostics_has_one_row_per_terl_and_td3_run(full_report, runset):
     expl = diag[diag["run_dir"] == str(runset.exploration_only.resolve())].iloc[0]
     assert pd.isna(expl["stage2_t"]) and expl["pso_stage2"] == 0
     md = (full_report / "report.md").read_text()
-    section = md.split("## What the event logs say")[1].split("## Files")[0]
+    section = md.split("## What the event logs say")[1].split("### The event logs against the outcome")[0]
     assert sum(l.startswith("| ") for l in section.splitlines()) == len(runs) + 1  # + the header
 
 
@@ -88,7 +88,8 @@ def test_table2_equals_an_independent_computation(full_report, runset):
         assert r["mean"] == pytest.approx(m, rel=1e-9) and r["std"] == pytest.approx(s, rel=1e-9, abs=1e-9)
         assert r["n_runs"] == n == 2
     abl = pd.read_csv(full_report / "table_ablation.csv")
-    assert set(abl["variant"]) == {"terl", "exploration-only", "exploitation-only"}
+    # the ablation variants beside TERL, and TD3 as the reference
+    assert set(abl["variant"]) == {"terl", "exploration-only", "exploitation-only", "td3"}
     for _, r in abl.iterrows():
         m, s, n = want[(r["env"], r["variant"])]
         assert r["mean"] == pytest.approx(m) and r["n_runs"] == n

@@ -1,0 +1,266 @@
+"""What the 10-seed study and the ablations read in the report: the learning curves' 95% CI
+bands and published-TD3 line, the event-log counts against the outcome (Spearman's rho per
+task and pooled, the runs with and without stage-2 copies), the ablation section's
+statistics, and the report's --seeds / --envs selection.
+
+Every number is checked against a hand computation or a bootstrap written here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from scipy.stats import spearmanr
+
+from terl_ray.analysis import report, stats
+from terl_ray.analysis.diagnostics import COLUMNS, OUTCOME_DIAGNOSTICS, copy_split_table, outcome_table
+
+from .test_stats import bootstrap_by_hand, p_by_hand
+
+
+# --------------------------------------------------------------------------- curve bands
+
+
+def test_mean_band_matches_an_independent_bootstrap():
+    rng = np.random.default_rng(1)
+    m = rng.normal(0.0, 1.0, size=(10, 4)) * np.array([1.0, 2.0, 5.0, 0.5]) + np.array([0.0, 3.0, -1.0, 10.0])
+    mean, lo, hi = stats.mean_band(m, reps=3000, seed=2)
+    assert mean == pytest.approx(m.mean(axis=0))
+    for j in range(m.shape[1]):  # each step on its own: the mean of resampled runs
+        want_lo, want_hi = bootstrap_by_hand([m[:, j]], lambda cols: float(np.mean(cols[0])), 3000, 5)
+        width = want_hi - want_lo
+        assert lo[j] == pytest.approx(want_lo, abs=0.1 * width) and hi[j] == pytest.approx(want_hi, abs=0.1 * width)
+        assert lo[j] < mean[j] < hi[j]
+
+
+def test_mean_band_of_equal_runs_is_the_curve_and_of_one_run_is_none():
+    curve = np.array([1.0, 5.0, 2.0])
+    mean, lo, hi = stats.mean_band(np.stack([curve] * 4), reps=200)
+    assert mean == pytest.approx(curve) and lo == pytest.approx(curve) and hi == pytest.approx(curve)
+    mean, lo, hi = stats.mean_band(curve[None, :], reps=200)
+    assert mean == pytest.approx(curve) and np.isnan(lo).all() and np.isnan(hi).all()
+
+
+# --------------------------------------------------------------------------- rank correlation
+
+
+def test_stratified_spearman_by_hand():
+    # task a: ranks of y are 1 3 2 4 against 1 2 3 4, sum d^2 = 2, rho = 1 - 6 * 2 / (4 * 15) = 0.8;
+    # task b: x constant, no rank order, left out; task c: y falls as x rises, rho = -1.
+    x = [1, 2, 3, 4, 5, 5, 5, 1, 2, 3]
+    y = [10, 30, 20, 40, 1, 2, 3, 3, 2, 1]
+    s = ["a"] * 4 + ["b"] * 3 + ["c"] * 3
+    rho, n = stats.stratified_spearman(x, y, s)
+    assert n == 7 and rho == pytest.approx((4 * 0.8 + 3 * -1.0) / 7)
+    # one stratum: plain Spearman, ties as average ranks
+    xt, yt = [1, 2, 2, 3, 5, 4], [2.0, 1.0, 4.0, 4.0, 9.0, 3.0]
+    assert stats.stratified_spearman(xt, yt, [0] * 6)[0] == pytest.approx(spearmanr(xt, yt).statistic)
+    assert np.isnan(stats.stratified_spearman([1, 1, 1], [1, 2, 3], [0, 0, 0])[0])
+
+
+def test_spearman_ci_matches_an_independent_bootstrap_and_refuses_bad_input():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=25)
+    y = x + rng.normal(scale=1.5, size=25)
+    rho, lo, hi, n = stats.spearman_ci(x, y, reps=2000, seed=0)
+    assert n == 25 and rho == pytest.approx(spearmanr(x, y).statistic)
+
+    def by_hand(seed):
+        r = np.random.default_rng(seed)
+        vals = []
+        for _ in range(2000):
+            i = r.integers(0, 25, 25)
+            vals.append(spearmanr(x[i], y[i]).statistic)
+        return np.percentile(vals, [2.5, 97.5])
+
+    want_lo, want_hi = by_hand(9)
+    width = want_hi - want_lo
+    assert lo == pytest.approx(want_lo, abs=0.1 * width) and hi == pytest.approx(want_hi, abs=0.1 * width)
+    assert lo < rho < hi
+    # below MIN_RUNS_FOR_RHO_CI runs: the point, no interval
+    r4 = stats.spearman_ci([1, 2, 3, 4], [1, 3, 2, 4])
+    assert r4[0] == pytest.approx(0.8) and np.isnan(r4[1]) and np.isnan(r4[2]) and r4[3] == 4
+    with pytest.raises(ValueError, match="one value per run"):
+        stats.spearman_ci([1, 2, 3], [1, 2])
+    with pytest.raises(ValueError, match="NaN"):
+        stats.spearman_ci([1, 2, float("nan")], [1, 2, 3])
+
+
+# --------------------------------------------------------------------------- outcome tables
+
+
+def _diag_rows(rows: list[dict]) -> pd.DataFrame:
+    full = [{**{c: None for c in COLUMNS}, "algorithm": "terl", "variant": "terl", "stage2_t": 75_000,
+             **r} for r in rows]
+    return pd.DataFrame(full, columns=COLUMNS)
+
+
+def test_outcome_table_is_spearman_per_task_and_the_weighted_mean_pooled():
+    rng = np.random.default_rng(0)
+    rows, scores = [], []
+    for env, n in (("Hopper-v5", 6), ("Walker2d-v5", 5)):
+        for k in range(n):
+            rd = f"/runs/{env}/terl-s{k}"
+            rows.append({"env": env, "seed": k, "run_dir": rd, "copies": int(rng.integers(0, 20)),
+                         "b_share_stage2": float(rng.uniform(0.1, 0.3)), "updates_b_vs_td3": float(rng.uniform(0.7, 0.9)),
+                         "stage2_t": int(rng.integers(70_000, 80_000)), "b_changes": int(rng.integers(0, 6))})
+            scores.append({"run_dir": rd, "score": float(rng.normal(1000, 500))})
+    # a TD3 row and a TERL run with no score are not counted
+    rows.append({"env": "Hopper-v5", "seed": 0, "run_dir": "/runs/td3", "algorithm": "td3", "copies": 0})
+    rows.append({"env": "Hopper-v5", "seed": 9, "run_dir": "/runs/unscored", "copies": 3, "b_share_stage2": 0.2})
+    diag, sc = _diag_rows(rows), pd.DataFrame(scores)
+    out = outcome_table(diag, sc, reps=300, seed=0)
+    assert set(out["diagnostic"]) == set(OUTCOME_DIAGNOSTICS)
+    joined = diag.merge(sc, on="run_dir")
+    for col in OUTCOME_DIAGNOSTICS:
+        per = {}
+        for env, g in joined[joined["algorithm"] == "terl"].groupby("env"):
+            per[env] = (spearmanr(g[col].astype(float), g["score"]).statistic, len(g))
+            r = out[(out["diagnostic"] == col) & (out["task"] == env)].iloc[0]
+            assert r["rho"] == pytest.approx(per[env][0]) and r["n_runs"] == len(g)
+            assert r["ci_low"] <= r["rho"] <= r["ci_high"]
+        pooled = out[(out["diagnostic"] == col) & (out["task"] == stats.ALL_TASKS)].iloc[0]
+        assert pooled["rho"] == pytest.approx(sum(r * n for r, n in per.values()) / 11) and pooled["n_counted"] == 11
+
+
+def test_copy_split_by_hand():
+    rows, scores = [], []
+    for k, (copies, score) in enumerate([(0, 100.0), (0, 200.0), (0, 300.0), (2, 250.0), (5, 400.0), (1, 500.0)]):
+        rows.append({"env": "Hopper-v5", "seed": k, "run_dir": f"/r{k}", "copies": copies})
+        scores.append({"run_dir": f"/r{k}", "score": score})
+    rows.append({"env": "Hopper-v5", "seed": 9, "run_dir": "/never", "copies": 0, "stage2_t": None})  # no stage 2
+    scores.append({"run_dir": "/never", "score": 9999.0})
+    rows.append({"env": "Walker2d-v5", "seed": 0, "run_dir": "/w0", "copies": 3})  # one group only
+    scores.append({"run_dir": "/w0", "score": 10.0})
+    t = copy_split_table(_diag_rows(rows), pd.DataFrame(scores), reps=300).set_index("task")
+    h = t.loc["Hopper-v5"]
+    assert (h["n_zero"], h["n_some"]) == (3, 3)
+    assert (h["mean_zero"], h["mean_some"]) == (pytest.approx(200.0), pytest.approx(1150.0 / 3))
+    # 250 beats 100 and 200; 400 and 500 beat all three: 8 of 9 pairs
+    assert h["p_some"] == pytest.approx(p_by_hand([250.0, 400.0, 500.0], [100.0, 200.0, 300.0])) == pytest.approx(8 / 9)
+    assert h["ci_low"] <= h["p_some"] <= h["ci_high"]
+    w = t.loc["Walker2d-v5"]
+    assert (w["n_zero"], w["n_some"]) == (0, 1) and np.isnan(w["p_some"])
+
+
+# --------------------------------------------------------------------------- runs on disk
+
+
+def _run(root: Path, env: str, name: str, seed: int, finals: float, budget: int = 300_000,
+         terl: dict | None = None, algo: str = "terl") -> Path:
+    d = root / env / f"{name}-s{seed}"
+    d.mkdir(parents=True)
+    cfg = {"env": env, "algo": algo, "seed": seed, "total_steps": budget}
+    if terl:
+        cfg["terl"] = terl
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    rows = "".join(f"{t},1,0,{finals * t / budget},1.0,{t / 100}\n" for t in (budget // 3, 2 * budget // 3, budget))
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n" + rows)
+    return d
+
+
+@pytest.fixture(scope="module")
+def ablation_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("abl")
+    finals = {"terl": [1000.0, 2000.0, 3000.0], "own-best": [1500.0, 900.0, 800.0],
+              "exploration-only": [500.0, 2500.0, 700.0], "td3": [1200.0, 1800.0, 2100.0]}
+    extra = {"own-best": {"copy_rule": "own_best"}, "exploration-only": {"ratio": 1.0}}
+    for env in ("Hopper-v5", "Walker2d-v5"):
+        for name, fs in finals.items():
+            for seed, f in enumerate(fs):
+                _run(root, env, name, seed, f + (100.0 if env == "Walker2d-v5" else 0.0), terl=extra.get(name),
+                     algo="td3" if name == "td3" else "terl")
+    _run(root, "HalfCheetah-v5", "terl", 0, 5000.0)  # a task without ablation runs
+    _run(root, "HalfCheetah-v5", "td3", 0, 6000.0, algo="td3")
+    return root, finals
+
+
+def test_ablation_section_has_its_own_statistics_with_td3_beside(ablation_runs, tmp_path):
+    root, finals = ablation_runs
+    files = report.make_report([root], tmp_path / "rep", reps=200)
+    iqm = pd.read_csv(files["abl_iqm_csv"])
+    poi = pd.read_csv(files["abl_poi_csv"])
+    # only the ablation tasks: the aggregate of every variant is over the same two tasks
+    assert set(iqm["task"]) == {"Hopper-v5", "Walker2d-v5", stats.ALL_TASKS}
+    assert set(iqm["variant"]) == {"terl", "own-best", "exploration-only", "td3"}
+    for y in ("own-best", "exploration-only", "td3"):
+        r = poi[(poi["statistic"] == "final") & (poi["task"] == "Hopper-v5") & (poi["y"] == y)].iloc[0]
+        assert r["x"] == "terl" and r["p"] == pytest.approx(p_by_hand(finals["terl"], finals[y]))
+    abl = pd.read_csv(files["ablation_csv"])
+    assert "td3" in set(abl["variant"])  # TD3 as the reference of Figure 5's table
+    assert "fig5" in files
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "P(TERL > variant)" in md
+
+
+def test_curves_have_ci_bands_and_the_published_td3_line(ablation_runs):
+    root, _ = ablation_runs
+    rep = report.build(root, reps=200)
+    c = rep.figures["fig3"]
+    assert rep.figures["fig5"] is not None
+    hop = report.learning_curves(rep.df[rep.df["env"] == "Hopper-v5"], ["terl"], reps=200)
+    assert (hop["ci_low"] <= hop["mean"] + 1e-9).all() and (hop["mean"] <= hop["ci_high"] + 1e-9).all()
+    assert report.published_anchor(rep.df, "Hopper-v5") == (300_000.0, stats.PUBLISHED_TD3[300_000]["Hopper"])
+    lines = {ax.get_title(): [ln for ln in ax.get_lines() if str(ln.get_label()).startswith("published TD3")]
+             for ax in c.axes}
+    for env, base in (("Hopper-v5", "Hopper"), ("Walker2d-v5", "Walker2d"), ("HalfCheetah-v5", "HalfCheetah")):
+        (ln,) = lines[env]
+        assert set(np.asarray(ln.get_ydata(), float)) == {stats.PUBLISHED_TD3[300_000][base]}
+
+
+def test_no_published_line_at_a_budget_without_one(tmp_path):
+    for seed in (0, 1):
+        _run(tmp_path / "r", "Hopper-v5", "terl", seed, 800.0 + seed, budget=100_000)
+    rep = report.build(tmp_path / "r", reps=100)
+    assert report.published_anchor(rep.df, "Hopper-v5") is None
+    assert not [ln for ax in rep.figures["fig3"].axes for ln in ax.get_lines()
+                if str(ln.get_label()).startswith("published TD3")]
+
+
+# --------------------------------------------------------------------------- --seeds / --envs
+
+
+@pytest.mark.parametrize("text, want", [("0-4", [0, 1, 2, 3, 4]), ("3", [3]), ("0,2,5-6", [0, 2, 5, 6]),
+                                        ("4-4,1", [1, 4])])
+def test_parse_seeds(text, want):
+    assert report.parse_seeds(text) == want
+
+
+@pytest.mark.parametrize("text", ["", "a", "1-", "-1", "4-2", "1.5"])
+def test_parse_seeds_refuses(text):
+    with pytest.raises(ValueError):
+        report.parse_seeds(text)
+
+
+def test_seed_and_env_selection(ablation_runs, tmp_path, capsys):
+    root, _ = ablation_runs
+    out = tmp_path / "sel"
+    assert report.main([str(root), "--out", str(out), "--seeds", "0-1", "--envs", "Hopper-v5",
+                        "--bootstrap-reps", "50"]) == 0
+    runs = pd.read_csv(out / "runs.csv")
+    assert set(runs["seed"]) == {0, 1} and set(runs["env"]) == {"Hopper-v5"} and len(runs) == 8
+    assert set(pd.read_parquet(out / "results.parquet")["seed"]) == {0, 1}
+    assert "only seeds 0, 1" in (out / "report.md").read_text()
+    before = sorted(p.name for p in out.iterdir())
+    # an environment without runs, or a bad seed list: one line, exit 2, nothing written
+    assert report.main([str(root), "--out", str(out), "--envs", "Ant-v5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Ant-v5" in err and "Hopper-v5" in err
+    with pytest.raises(SystemExit) as exc:
+        report.main([str(root), "--out", str(out), "--seeds", "5-2"])
+    assert exc.value.code == 2 and "--seeds" in capsys.readouterr().err
+    assert report.main([str(root), "--out", str(out), "--seeds", "7"]) == 2
+    assert "seed(s) 7" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_non_finite_step_leaves_a_gap_not_an_error():
+    m = np.array([[1.0, 2.0, np.nan, 4.0], [3.0, 2.0, 5.0, 6.0], [2.0, 5.0, 1.0, 8.0]])
+    mean, lo, hi = stats.mean_band(m, reps=300)
+    assert np.isnan(mean[2]) and np.isnan(lo[2]) and np.isnan(hi[2])
+    ok = [0, 1, 3]
+    _, lo_ok, hi_ok = stats.mean_band(m[:, ok], reps=300)
+    assert lo[ok] == pytest.approx(lo_ok) and hi[ok] == pytest.approx(hi_ok)
