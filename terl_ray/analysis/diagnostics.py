@@ -30,13 +30,16 @@ import pandas as pd
 import yaml
 
 from terl_ray.analysis.results import _run_dirs, run_info
+
+#: A run counts as having reached its budget from this fraction short of it (as the report's).
+BUDGET_TOLERANCE = 0.01
 from terl_ray.algorithms.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
 
 #: The algorithms whose event log has Algorithm 1's records (TD3 is TERL with n = 1).
 ALGORITHMS = ("terl", "td3")
 
 #: Columns of :func:`diagnostics_table`, in order.
-COLUMNS = ["env", "algorithm", "variant", "seed", "pop_size", "last_t", "stage2_t", "pso_stage1", "pso_stage2",
+COLUMNS = ["env", "algorithm", "variant", "seed", "pop_size", "total_steps", "last_t", "stage2_t", "pso_stage1", "pso_stage2",
            "copies", "first_copy_t", "b_changes", "b_final", "b_since_t", "B_b_final", "updates_b",
            "updates_b_stage1", "updates_b_stage2", "updates_total", "updates_b_vs_td3", "stage2_steps",
            "b_steps_stage2", "b_share_stage2", "explorer_episodes_stage2", "explorer_best_stage2",
@@ -52,10 +55,10 @@ OUTCOME_DIAGNOSTICS = {
 }
 
 #: The fewest runs in each group for which :func:`copy_split_table` gives an interval.
-MIN_GROUP_FOR_CI = 3
+MIN_GROUP_FOR_CI = 5
 
 #: Columns of :func:`outcome_table` and :func:`copy_split_table`.
-OUTCOME_COLUMNS = ["diagnostic", "task", "n_runs", "n_counted", "rho", "ci_low", "ci_high"]
+OUTCOME_COLUMNS = ["diagnostic", "task", "n_runs", "n_counted", "rho", "p", "p_holm"]
 SPLIT_COLUMNS = ["task", "n_zero", "n_some", "mean_zero", "mean_some", "p_some", "ci_low", "ci_high"]
 
 
@@ -141,6 +144,7 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
         "variant": info["variant"],
         "seed": info["seed"],
         "pop_size": n,
+        "total_steps": info["total_steps"],
         "last_t": last_t,
         "stage2_t": stage2_t,
         "pso_stage1": pso[1],
@@ -252,53 +256,77 @@ def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
     if df.empty:
         return df
     df["seed"] = df["seed"].astype("Int64")
-    # b's updates against a TD3 run's on the same task (the mean over the TD3 runs found):
-    # the share of a lone TD3 agent's training that TERL's final b got.
-    td3 = df[df["algorithm"] == "td3"].groupby("env")["updates_total"].mean()
-    df["updates_b_vs_td3"] = [r["updates_b"] / td3[r["env"]] if r["algorithm"] == "terl" and r["env"] in td3
-                              and td3[r["env"]] > 0 and r["updates_b"] is not None else None
-                              for _, r in df.iterrows()]
+    # b's updates against a TD3 run's on the same task and budget: the share of a lone TD3
+    # agent's training that TERL's final b got. The TD3 side is the mean over the TD3 runs of
+    # that task and budget that reached it (an unfinished run would shrink the denominator).
+    budget = df["total_steps"].astype(float)
+    done = df["last_t"].astype(float) >= budget * (1 - BUDGET_TOLERANCE)
+    td3 = df[(df["algorithm"] == "td3") & done].groupby(["env", "total_steps"])["updates_total"].mean()
+    df["updates_b_vs_td3"] = [
+        r["updates_b"] / td3[(r["env"], r["total_steps"])]
+        if r["algorithm"] == "terl" and (r["env"], r["total_steps"]) in td3.index
+        and td3[(r["env"], r["total_steps"])] > 0 and pd.notna(r["updates_b"]) else None
+        for _, r in df.iterrows()]
     return df.sort_values(["env", "algorithm", "seed", "run_dir"], kind="stable").reset_index(drop=True)
 
 
-def _with_outcome(diag: pd.DataFrame, scores: pd.DataFrame) -> pd.DataFrame:
-    """The TERL rows of ``diag`` with each run's ``score`` (``scores``: run_dir, score)."""
+def outcome_runs(diag: pd.DataFrame, scores: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """The TERL rows of ``diag`` (variant 'terl') with each run's ``score`` (``scores``:
+    run_dir, score and, from the report, ``short``), and the run folders left out because
+    they ended short of their budget: their counts and their last test are of a shorter run,
+    and counts grow with t, so they would make a correlation of their own."""
     terl = diag[(diag["algorithm"] == "terl") & (diag["variant"] == "terl")]
-    sc = scores.drop_duplicates("run_dir").set_index("run_dir")["score"]
-    out = terl.assign(score=terl["run_dir"].map(sc).astype(float))
-    return out[np.isfinite(out["score"])]
+    sc = scores.drop_duplicates("run_dir").set_index("run_dir")
+    out = terl.assign(score=terl["run_dir"].map(sc["score"]).astype(float))
+    out = out[np.isfinite(out["score"])]
+    short: list[str] = []
+    if "short" in sc:
+        is_short = out["run_dir"].map(sc["short"]).fillna(False).astype(bool)
+        short = sorted(out[is_short]["run_dir"])
+        out = out[~is_short]
+    return out, short
 
 
-def outcome_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None = None,
+def outcome_table(diag: pd.DataFrame, scores: pd.DataFrame, permutations: int | None = None,
                   seed: int | None = None) -> pd.DataFrame:
     """Does any event-log count go with how a TERL run ended? For each of
     :data:`OUTCOME_DIAGNOSTICS`, Spearman's rho between it and the run's final return over the
     TERL runs (the paper preset's, variant 'terl') of each task, then pooled over the tasks
     (:func:`terl_ray.analysis.stats.stratified_spearman`: the per-task rho weighted by runs,
-    over the tasks where both vary), each with its 95% bootstrap CI (runs resampled within
-    each task). ``diag``: :func:`diagnostics_table`; ``scores``: run_dir and score (the
-    report's final returns). A correlation over runs, not a cause: a run that finds a good
-    policy early may make fewer copies because its b is hard to beat.
+    over the tasks where both vary), each with its two-sided stratified permutation p-value
+    (:func:`terl_ray.analysis.stats.spearman_test`: the scores shuffled within each task).
+    ``p_holm`` is Holm's adjustment over the family of the headline column (the pooled rows,
+    or the one task's): five counts tested at once, one would pass at 0.05 by chance about a
+    fifth of the time. ``diag``: :func:`diagnostics_table`; ``scores``: run_dir, score and
+    short (the report's final returns); runs short of their budget are left out.
 
-    Columns :data:`OUTCOME_COLUMNS`: ``n_runs`` the TERL runs with the diagnostic known,
-    ``n_counted`` those of tasks where it varies (NaN rho when none)."""
+    A correlation over runs, not a cause: a run whose b found a good policy early can make
+    fewer copies because its B[b] is hard to beat. Within a task "b's updates / TD3's" has one
+    denominator, so its rho is that of b's updates. Columns :data:`OUTCOME_COLUMNS`:
+    ``n_runs`` the TERL runs with the count known, ``n_counted`` those of tasks where both
+    vary (NaN rho when none)."""
     from terl_ray.analysis import stats
 
-    reps = stats.BOOTSTRAP_REPS if reps is None else reps
+    permutations = stats.PERMUTATIONS if permutations is None else permutations
     seed = stats.BOOTSTRAP_SEED if seed is None else seed
-    d = _with_outcome(diag, scores)
+    d, _ = outcome_runs(diag, scores)
     rows = []
     tasks = list(dict.fromkeys(d["env"]))
+    headline = stats.ALL_TASKS if len(tasks) > 1 else (tasks[0] if tasks else None)
     for col in OUTCOME_DIAGNOSTICS:
         known = d[pd.notna(d[col])]
         for task in tasks + ([stats.ALL_TASKS] if len(tasks) > 1 else []):
             g = known if task == stats.ALL_TASKS else known[known["env"] == task]
             if g.empty:
                 continue
-            rho, lo, hi, n = stats.spearman_ci(g[col].astype(float), g["score"], g["env"], reps, seed)
+            rho, p, n = stats.spearman_test(g[col].astype(float), g["score"], g["env"], permutations, seed)
             rows.append({"diagnostic": col, "task": task, "n_runs": len(g), "n_counted": n, "rho": rho,
-                         "ci_low": lo, "ci_high": hi})
-    return pd.DataFrame(rows, columns=OUTCOME_COLUMNS)
+                         "p": p, "p_holm": float("nan")})
+    out = pd.DataFrame(rows, columns=OUTCOME_COLUMNS)
+    if not out.empty:
+        head = out["task"] == headline
+        out.loc[head, "p_holm"] = stats.holm(out.loc[head, "p"].to_numpy(float))
+    return out
 
 
 def copy_split_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None = None,
@@ -313,7 +341,7 @@ def copy_split_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None 
 
     reps = stats.BOOTSTRAP_REPS if reps is None else reps
     seed = stats.BOOTSTRAP_SEED if seed is None else seed
-    d = _with_outcome(diag, scores)
+    d, _ = outcome_runs(diag, scores)
     d = d[pd.notna(d["stage2_t"])]
     rows = []
     for task in dict.fromkeys(d["env"]):
@@ -323,7 +351,7 @@ def copy_split_table(diag: pd.DataFrame, scores: pd.DataFrame, reps: int | None 
         p = lo = hi = float("nan")
         if len(zero) and len(some):
             p, lo, hi = stats.improvement_ci(some, zero, reps, seed)
-            if min(len(zero), len(some)) < MIN_GROUP_FOR_CI:  # a resample of 1 or 2 runs is no interval
+            if min(len(zero), len(some)) < MIN_GROUP_FOR_CI:  # a resample of a few runs is no interval
                 lo = hi = float("nan")
         rows.append({"task": task, "n_zero": len(zero), "n_some": len(some),
                      "mean_zero": float(zero.mean()) if len(zero) else float("nan"),
@@ -351,10 +379,11 @@ def outcome_markdown(outcome: pd.DataFrame, split: pd.DataFrame) -> str:
                 continue
             r = r.iloc[0]
             if not np.isfinite(r["rho"]):
-                cells.append(f"– (constant, n = {int(r['n_runs'])})")
+                why = "one run" if int(r["n_runs"]) < 2 else "no rank order: constant"
+                cells.append(f"– ({why}, n = {int(r['n_runs'])})")
                 continue
-            cells.append(f"{r['rho']:+.2f} [{_num(r['ci_low'], '{:+.2f}')}, {_num(r['ci_high'], '{:+.2f}')}] "
-                         f"(n = {int(r['n_counted'])})")
+            holm = "" if not np.isfinite(r["p_holm"]) else f", Holm {r['p_holm']:.2f}"
+            cells.append(f"{r['rho']:+.2f} (p = {r['p']:.2f}{holm}; n = {int(r['n_counted'])})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     out = "\n".join(lines) + "\n"
     if not split.empty:
@@ -401,7 +430,7 @@ def markdown(df: pd.DataFrame) -> str:
 
 __all__ = ["ALGORITHMS", "COLUMNS", "COPY_RULES", "OUTCOME_COLUMNS", "OUTCOME_DIAGNOSTICS", "SPLIT_COLUMNS",
            "copy_counts", "copy_rule_table", "copy_split_table", "diagnostics_table", "main", "markdown",
-           "outcome_markdown", "outcome_table", "run_diagnostics"]
+           "outcome_markdown", "outcome_runs", "outcome_table", "run_diagnostics"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,7 @@ report folder gets:
     fig_interval_estimates.png the IQMs and their CIs
     fig_performance_profiles.png  fraction of runs above each score, with CI bands
     fig3_learning_curves.png   Figure 3: test return vs environment steps, mean over seeds
-                               with its 95% bootstrap CI band, one colour per algorithm, and
+                               with its 95% Student-t CI band, one colour per algorithm, and
                                the published TD3 at the budget where one is on record
     fig4_exploration_stage.png Figure 4: TERL's best individual during the exploration stage
                                (one line per seed) against TD3 over as many steps
@@ -29,7 +29,8 @@ report folder gets:
                                into b, changes of b, updates, b's share of stage 2
                                (analysis.diagnostics)
     diagnostics_outcome.csv    Spearman's rho of each of those counts with TERL's final return,
-                               per task and pooled, with 95% CIs; diagnostics_copies.csv: TERL
+                               per task and pooled, with permutation p-values (Holm-adjusted
+                               when pooled); diagnostics_copies.csv: TERL
                                runs with and without stage-2 copies into b
     runs.csv                   one row per run folder found
     results.parquet            the tidy frame of every test (results.load_runs)
@@ -67,7 +68,7 @@ import pandas as pd
 from terl_ray.analysis.diagnostics import COLUMNS as DIAG_COLUMNS
 from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_split_table, diagnostics_table
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
-from terl_ray.analysis.diagnostics import outcome_markdown, outcome_table
+from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
 from terl_ray.analysis.results import ABLATIONS, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
@@ -427,10 +428,9 @@ def common_grid(runs: Sequence[pd.DataFrame]) -> np.ndarray:
     return ts[(ts >= lo) & (ts <= hi)]
 
 
-def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None, reps: int = stats.BOOTSTRAP_REPS,
-                    seed: int = stats.BOOTSTRAP_SEED) -> pd.DataFrame:
-    """Mean, sample std (ddof 1) and the 95% bootstrap CI of the mean
-    (:func:`terl_ray.analysis.stats.mean_band`, ``reps`` replications, seeded ``seed``) over
+def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None) -> pd.DataFrame:
+    """Mean, sample std (ddof 1) and the 95% Student-t CI of the mean
+    (:func:`terl_ray.analysis.stats.mean_band`) over
     runs of the test return, per env and variant, on each group's :func:`common_grid`: every
     run's tests linearly interpolated onto the same steps, so each point averages the runs at
     one step count. One run has NaN std and CI. Columns: env, variant, t, mean, std, ci_low,
@@ -444,7 +444,7 @@ def learning_curves(df: pd.DataFrame, variants: Sequence[str] | None = None, rep
             continue
         ys = np.stack([np.interp(grid, r["t"].to_numpy(float), r["return_mean"].to_numpy(float)) for r in runs])
         sd = ys.std(0, ddof=1) if len(runs) > 1 else np.full(len(grid), np.nan)
-        mean, lo, hi = stats.mean_band(ys, reps, seed)
+        mean, lo, hi = stats.mean_band(ys)
         out.append(pd.DataFrame({"env": env, "variant": var, "t": grid, "mean": mean,
                                  "std": sd, "ci_low": lo, "ci_high": hi, "n_runs": len(runs)}))
     cols = ["env", "variant", "t", "mean", "std", "ci_low", "ci_high", "n_runs"]
@@ -531,29 +531,31 @@ def _curve_axes(ax, curves: pd.DataFrame, env: str, cols: dict[str, str], stage2
 
 def published_anchor(df: pd.DataFrame, env: str) -> tuple[float, float] | None:
     """(budget, score) of the published TD3 at the budget of ``env``'s runs in ``df``, or None
-    when none is on record for that budget (:data:`terl_ray.analysis.stats.PUBLISHED_TD3`)."""
-    budget = df[df["env"] == env]["total_steps"].max()
-    if pd.isna(budget):
+    when none is on record for that budget (:data:`terl_ray.analysis.stats.PUBLISHED_TD3`) or
+    the runs have different budgets (the line would hold for some of them only)."""
+    budgets = set(df[df["env"] == env]["total_steps"].dropna().astype(float))
+    if len(budgets) != 1:
         return None
+    budget = budgets.pop()
     score = stats.PUBLISHED_TD3.get(int(round(float(budget))), {}).get(env_base(env))
     return None if score is None else (float(budget), float(score))
 
 
-def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str,
-                           reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED):
-    """Learning curves (mean over seeds with its 95% bootstrap CI band) of ``variants``, one
+def figure_learning_curves(df: pd.DataFrame, variants: Sequence[str], title: str):
+    """Learning curves (mean over seeds with its 95% Student-t CI band) of ``variants``, one
     subplot per env, with the published TD3 at the runs' budget as a dotted line where one is
     on record. Returns (figure or None, notes)."""
     notes: list[str] = []
-    curves = learning_curves(df, variants, reps, seed)
+    curves = learning_curves(df, variants)
     if curves.empty:
         return None, ["no runs of these variants to draw"]
     envs = env_order(curves["env"])
     cols = colours(df["variant"])
     fig, axes = _grid(len(envs))
+    drawn = df[df["variant"].isin(list(variants))]
     for ax, env in zip(axes, envs):
         s2 = df[(df["env"] == env) & (df["variant"] == "terl")].groupby("run_dir")["stage2_t"].first().dropna()
-        _curve_axes(ax, curves, env, cols, float(s2.median()) if len(s2) else None, published_anchor(df, env))
+        _curve_axes(ax, curves, env, cols, float(s2.median()) if len(s2) else None, published_anchor(drawn, env))
     fig.suptitle(title)
     fig.tight_layout()
     single = curves.groupby(["env", "variant"])["n_runs"].first()
@@ -1011,7 +1013,7 @@ def parse_seeds(text: str) -> list[int]:
     for part in text.split(","):
         part = part.strip()
         lo, dash, hi = part.partition("-")
-        if not lo.isdigit() or (dash and not hi.isdigit()):
+        if not (lo.isascii() and lo.isdigit()) or (dash and not (hi.isascii() and hi.isdigit())):
             raise ValueError(f"{text!r}: write non-negative integers and ranges, e.g. 0-4 or 0,2,5-6")
         a, b = int(lo), int(hi) if dash else int(lo)
         if b < a:
@@ -1034,10 +1036,13 @@ def select_runs(df: pd.DataFrame, runs: pd.DataFrame, seeds: Sequence[int] | Non
         df, runs = df[df["env"].isin(list(envs))], runs[runs["env"].isin(list(envs))]
         notes.append(f"only the runs of {', '.join(envs)} (`--envs`)")
     if seeds is not None:
+        have = sorted(int(x) for x in df["seed"].dropna().unique())
+        missing = [k for k in seeds if k not in have]
+        if missing:
+            raise NoRunsError(f"no runs of seed(s) {', '.join(map(str, missing))} here; the seeds here are "
+                              f"{', '.join(map(str, have)) or 'none'} (--seeds takes those)")
         df = df[df["seed"].isin(list(seeds))]
         runs = runs[runs["seed"].isin(list(seeds))]
-        if df.empty:
-            raise NoRunsError(f"no runs of seed(s) {', '.join(map(str, seeds))} here (--seeds)")
         notes.append(f"only seeds {', '.join(map(str, seeds))} (`--seeds`)")
     return df.reset_index(drop=True), runs.reset_index(drop=True), notes
 
@@ -1122,8 +1127,7 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     fig_int, fig_prof = figure_intervals(st), figure_profiles(st)
     # ----- Figure 3
     curve_vs = [v for v in main if not is_biased(v)]
-    fig3, n3 = figure_learning_curves(df, curve_vs, "Learning curves (mean over seeds, 95% CI band)",
-                                      reps, seed) if main else (
+    fig3, n3 = figure_learning_curves(df, curve_vs, "Learning curves (mean over seeds, 95% CI band)") if main else (
         None, ["no runs of the compared algorithms"])
     if (fin_runs["end"] == "short").any():
         n3.append("a group's curve ends at its earliest last test, so a run that ended short of its budget "
@@ -1153,7 +1157,7 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
         abl_st = statistics(df[df["env"].isin(abl_envs)], reps, seed, variants=fig5_vs, power=False)
         fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], fig5_vs,
                                           "Ablation: TERL vs its single-stage variants and copy rules "
-                                          "(mean over seeds, 95% CI band)", reps, seed)
+                                          "(mean over seeds, 95% CI band)")
         notes["fig5"] += n5
         for env in env_order(df["env"]):
             have = set(df[df["env"] == env]["variant"])
@@ -1167,7 +1171,13 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     have_logs = [rd for rd in runs["run_dir"] if is_run_dir(rd)]  # a frame given as df may name none
     diagnostics = diagnostics_table(*have_logs) if have_logs else pd.DataFrame(columns=DIAG_COLUMNS)
     finals = st.frames["final"]
-    outcome = outcome_table(diagnostics, finals, reps, seed) if not diagnostics.empty else None
+    notes["outcome"] = []
+    if not diagnostics.empty:
+        _, short_runs = outcome_runs(diagnostics, finals)
+        if short_runs:
+            notes["outcome"].append("left out of the correlations, ended short of their budget: "
+                                    + ", ".join(f"`{r}`" for r in short_runs))
+    outcome = outcome_table(diagnostics, finals, seed=seed) if not diagnostics.empty else None
     split = copy_split_table(diagnostics, finals, reps, seed) if not diagnostics.empty else None
     return Report(df=df, runs=runs, table=table, table_md=table_md, late=late, late_md=late_md,
                   ablation=ablation, ablation_md=ablation_md,
@@ -1279,8 +1289,9 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
     sections = [
         ("fig3", "Figure 3: learning curves",
          "Test return against environment steps (all individuals' steps count for TERL); mean over seeds "
-         "with its 95% bootstrap CI band (n in the legend; runs resampled at each step, percentile method, "
-         "the report's replications and seed), read at common steps: each run's tests are "
+         "with its 95% confidence interval as a band (n in the legend; Student-t, mean ± t(0.975, n − 1) "
+         "s / √n at each step: at 3 seeds ± 2.48 sample std / √3, wide, as few seeds are), read at common "
+         "steps: each run's tests are "
          "interpolated linearly onto one grid per algorithm and task (the union of their test steps from "
          "the latest first test to the earliest last test, never extrapolated), so every point averages "
          "the runs at the same step count. The dashed line is where TERL's exploitation stage began "
@@ -1293,7 +1304,7 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
         ("fig5", "Figure 5: ablation",
          "TERL (ratio 0.25) against exploration only (ratio 1.0: stage 2 never starts) and exploitation "
          "only (ratio 0.0: only one individual is ever trained) and TERL with the copy rule own_best, with "
-         "TD3 as reference where it ran on these tasks; mean over seeds with its 95% bootstrap CI band, "
+         "TD3 as reference where it ran on these tasks; mean over seeds with its 95% Student-t CI band, "
          "read as in Figure 3, with the same dotted published-TD3 line."),
     ]
     for key, title, text in sections:
@@ -1337,13 +1348,20 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                        "between each count and the run's final return, over the TERL runs of each task (paper "
                        "preset), and pooled over the tasks as the per-task rho weighted by runs (over the tasks "
                        "where both vary, so that the tasks' different scales and counts do not make a "
-                       "correlation of their own), with 95% percentile-bootstrap CIs (runs resampled within "
-                       f"each task; none below {stats.MIN_RUNS_FOR_RHO_CI} runs). Then the runs whose stage 2 "
-                       "made no copy into b against those that made some. **Correlation over runs, not "
-                       "cause**: a run whose b found a good policy early can make fewer copies because its "
-                       "B[b] is hard to beat, and fewer copies need not make the run worse. CSV: "
+                       "correlation of their own), each with its two-sided permutation p-value (the final "
+                       f"returns shuffled within each task, {stats.PERMUTATIONS:,} times) and, in the pooled "
+                       "column, Holm's adjustment over the five counts. Then, per task, the runs whose stage 2 "
+                       "made no copy into b against those that made some (P(with > without): rliable's "
+                       "probability of improvement; its 95% CI only with 5 runs or more in each group). Runs "
+                       "that ended short of their budget are left out. **Correlation over runs, not cause**: a "
+                       "run whose b found a good policy early can make fewer copies because its B[b] is hard to "
+                       "beat, and fewer copies need not make the run worse. With 3 runs a task's rho can only "
+                       "be 0, ±0.5 or ±1 (±0.87 with ties) and its p-value is at least 1/3: such cells cannot "
+                       "be told from no correlation. CSV: "
                        f"[{files['outcome_csv']}]({files['outcome_csv']}), "
                        f"[{files['copies_csv']}]({files['copies_csv']}).\n")
+            if rep.notes.get("outcome"):
+                out.append(_notes_md(rep.notes["outcome"]))
             out.append(outcome_markdown(rep.outcome, rep.copy_split))
     out.append("## Files\n")
     out.append(f"- [{files['runs_csv']}]({files['runs_csv']}): one row per run folder\n"
@@ -1422,10 +1440,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         seeds = None if args.seeds is None else parse_seeds(args.seeds)
     except ValueError as exc:
-        p.error(f"--seeds {exc}")
+        print(f"error: --seeds {exc}", file=sys.stderr)
+        return 2
     envs = None if args.envs is None else [e.strip() for e in args.envs.split(",") if e.strip()]
     if envs is not None and not envs:
-        p.error("--envs: name at least one environment, e.g. --envs Hopper-v5,Walker2d-v5")
+        print("error: --envs names no environment; write e.g. --envs Hopper-v5,Walker2d-v5", file=sys.stderr)
+        return 2
     try:
         written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed,
                               seeds=seeds, envs=envs)

@@ -259,35 +259,40 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTST
     return np.asarray(point["x"]), np.asarray(ci["x"][0]), np.asarray(ci["x"][1])
 
 
-def mean_band(curves: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
-              size: float = CI_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mean_band(curves: np.ndarray, size: float = CI_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean, lower, upper) at each step of a (runs x steps) matrix of learning curves: the
-    mean over runs with its 95% bootstrap CI, point by point (rliable's stratified bootstrap
-    with each step a stratum, so the runs are resampled at every step; percentile method).
-    One run gives no interval: lower = upper = NaN; so does a step where a run's test was not
-    finite (its mean is NaN too: the curve has a gap there)."""
-    library, _ = _rliable()
+    mean over runs with its Student-t confidence interval, mean +- t(1 - (1 - size) / 2,
+    n - 1) * s / sqrt(n), s the sample std (ddof 1), step by step. Not a bootstrap: with 3
+    to 5 runs a percentile bootstrap's ends are nearly always the lowest and highest run, a
+    band that covers the mean about 73% (n = 3) to 83% (n = 5) of the time, not 95%; the t
+    interval holds its coverage where the runs' mean is near normal and is the honest width
+    at few seeds. One run gives no interval (NaN); a step where a run's test is not finite
+    gives NaN (a gap in the curve and its band)."""
+    from scipy.stats import t as student_t
+
     m = np.asarray(curves, dtype=float)
     if m.ndim != 2 or m.shape[0] == 0 or m.shape[1] == 0:
         raise ValueError(f"curves must be a non-empty (runs x steps) matrix, got shape {m.shape}")
-    mean = m.mean(axis=0)
-    lo, hi = np.full(m.shape[1], np.nan), np.full(m.shape[1], np.nan)
     ok = np.isfinite(m).all(axis=0)
-    if m.shape[0] < 2 or not ok.any():
-        return mean, lo, hi
-    key = _memo_key("band", [m], reps, seed, size)
-    if key not in _MEMO:
-        with seeded(seed):
-            _, ci = library.get_interval_estimates({"x": m[:, ok]}, lambda x: x.mean(axis=0), reps=reps,
-                                                   confidence_interval_size=size)
-        lo[ok], hi[ok] = ci["x"][0], ci["x"][1]
-        _MEMO[key] = (mean, lo, hi)
-    return _MEMO[key]
+    mean = np.where(ok, m.mean(axis=0), np.nan)
+    n = m.shape[0]
+    if n < 2:
+        nan = np.full(m.shape[1], np.nan)
+        return mean, nan, nan.copy()
+    half = student_t.ppf(1 - (1 - size) / 2, n - 1) * m.std(axis=0, ddof=1) / math.sqrt(n)
+    half = np.where(ok, half, np.nan)
+    return mean, mean - half, mean + half
 
 
-#: The fewest runs (of tasks where both variables vary) that :func:`spearman_ci` gives an
-#: interval for.
-MIN_RUNS_FOR_RHO_CI = 5
+#: Permutations of :func:`spearman_test`.
+PERMUTATIONS = 10_000
+
+
+def _centred_ranks(v: np.ndarray) -> np.ndarray:
+    from scipy.stats import rankdata
+
+    r = rankdata(v)  # average ranks for ties, as Spearman's rho takes them
+    return r - r.mean()
 
 
 def stratified_spearman(x: Sequence[float], y: Sequence[float], strata: Sequence) -> tuple[float, int]:
@@ -296,51 +301,64 @@ def stratified_spearman(x: Sequence[float], y: Sequence[float], strata: Sequence
     both x and y vary (a constant column has no rank order); n counts the runs of those
     strata. (NaN, 0) when no stratum has two runs with varying x and y. With one stratum it
     is plain Spearman's rho (``scipy.stats.spearmanr``, average ranks for ties)."""
-    from scipy.stats import spearmanr
+    rho, n, _ = _stratified(np.asarray(x, float), np.asarray(y, float), np.asarray(strata))
+    return rho, n
 
-    x, y, s = np.asarray(x, float), np.asarray(y, float), np.asarray(strata)
-    total, n = 0.0, 0
+
+def _stratified(x: np.ndarray, y: np.ndarray, s: np.ndarray) -> tuple[float, int, list[tuple[np.ndarray, np.ndarray]]]:
+    """rho, n and the counted strata's centred ranks (rx, ry)."""
+    parts, total, n = [], 0.0, 0
     for k in dict.fromkeys(s.tolist()):
         sel = s == k
         a, b = x[sel], y[sel]
         if len(a) < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
             continue
-        total += float(spearmanr(a, b).statistic) * len(a)
+        rx, ry = _centred_ranks(a), _centred_ranks(b)
+        total += float(rx @ ry / math.sqrt((rx @ rx) * (ry @ ry))) * len(a)
         n += len(a)
-    return (total / n if n else float("nan")), n
+        parts.append((rx, ry))
+    return (total / n if n else float("nan")), n, parts
 
 
-def spearman_ci(x: Sequence[float], y: Sequence[float], strata: Sequence | None = None,
-                reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
-                size: float = CI_SIZE) -> tuple[float, float, float, int]:
-    """(rho, lower, upper, n) of :func:`stratified_spearman` with a percentile bootstrap CI:
-    the runs (x, y pairs) resampled with replacement within each stratum, ``reps`` times, from
-    ``numpy.random.default_rng(seed)``; a resample in which no stratum varies is left out.
-    Association over runs, not cause. NaN bounds when fewer than :data:`MIN_RUNS_FOR_RHO_CI`
-    runs count (a bootstrap of 3 or 4 pairs draws a handful of distinct rank orders, and its
-    interval would look sharper than the data are)."""
+def spearman_test(x: Sequence[float], y: Sequence[float], strata: Sequence | None = None,
+                  permutations: int = PERMUTATIONS, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, int]:
+    """(rho, p, n): :func:`stratified_spearman` and its two-sided stratified permutation
+    p-value: y shuffled among the runs of each stratum (so each task keeps its own scores and
+    only their pairing with x changes), ``permutations`` times from
+    ``numpy.random.default_rng(seed)``, p = (1 + #{|rho*| >= |rho|}) / (1 + permutations).
+    Exact for any n, no normality assumed, and the strata counted never change under a
+    shuffle. Association over runs, not cause. NaN p when no stratum counts."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     s = np.zeros(len(x), int) if strata is None else np.asarray(strata)
     if not (len(x) == len(y) == len(s)):
         raise ValueError(f"x, y and strata need one value per run: {len(x)}, {len(y)}, {len(s)}")
     if not (np.isfinite(x).all() and np.isfinite(y).all()):
         raise ValueError("x and y hold NaN or inf: every run needs finite values")
-    rho, n = stratified_spearman(x, y, s)
-    if n < MIN_RUNS_FOR_RHO_CI:
-        return rho, float("nan"), float("nan"), n
+    rho, n, parts = _stratified(x, y, s)
+    if not n:
+        return rho, float("nan"), 0
     rng = np.random.default_rng(seed)
-    groups = [np.flatnonzero(s == k) for k in dict.fromkeys(s.tolist())]
-    draws = []
-    for _ in range(reps):
-        idx = np.concatenate([rng.choice(g, size=len(g), replace=True) for g in groups])
-        r, _n = stratified_spearman(x[idx], y[idx], s[idx])
-        if np.isfinite(r):
-            draws.append(r)
-    if not draws:
-        return rho, float("nan"), float("nan"), n
-    alpha = (1 - size) / 2
-    lo, hi = np.quantile(draws, [alpha, 1 - alpha])
-    return rho, float(lo), float(hi), n
+    null = np.zeros(permutations)
+    for rx, ry in parts:
+        shuffled = rng.permuted(np.broadcast_to(ry, (permutations, len(ry))), axis=1)
+        null += (shuffled @ rx) / math.sqrt((rx @ rx) * (ry @ ry)) * len(rx)
+    null /= n
+    hits = int(np.sum(np.abs(null) >= abs(rho) - 1e-12))
+    return rho, (1 + hits) / (1 + permutations), n
+
+
+def holm(pvalues: Sequence[float]) -> np.ndarray:
+    """Holm's step-down adjustment of a family of p-values (NaN entries left out and kept NaN):
+    the k-th smallest of m is multiplied by m - k + 1, then made monotone and capped at 1."""
+    p = np.asarray(pvalues, float)
+    out = np.full(p.shape, np.nan)
+    idx = np.flatnonzero(np.isfinite(p))
+    order = idx[np.argsort(p[idx], kind="stable")]
+    m, running = len(order), 0.0
+    for k, i in enumerate(order):
+        running = max(running, min(1.0, (m - k) * p[i]))
+        out[i] = running
+    return out
 
 
 def _matrix(scores) -> np.ndarray:

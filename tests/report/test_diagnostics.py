@@ -88,13 +88,16 @@ def test_gzipped_log_reads_the_same_and_other_folders_give_none(tmp_path):
 
 def test_b_updates_against_td3_are_the_mean_over_the_td3_runs_of_the_task(tmp_path):
     _hand_run(tmp_path / "terl")
-    for k, updates in enumerate((600, 800)):  # two TD3 runs of the same task: mean 700 updates
+    # two finished TD3 runs of the same task and budget: mean 700 updates; one that stopped at
+    # t = 500 and one of another budget do not count
+    for k, (updates, t, budget) in enumerate(((600, 1000, 1000), (800, 1000, 1000), (100, 500, 1000),
+                                               (5000, 5000, 5000))):
         d = tmp_path / f"td3-{k}"
         d.mkdir()
         (d / "config.yaml").write_text(yaml.safe_dump({"algo": "td3", "env": "Pendulum-v1", "seed": k,
-                                                       "total_steps": 1000}))
-        (d / "tests.csv").write_text("t,stage,individual,return_mean\n1000,1,0,-200.0\n")
-        recs = [_ev(1000, 0, -200.0, [-200.0], 0, trained=0, updates=updates, steps=1000)]
+                                                       "total_steps": budget}))
+        (d / "tests.csv").write_text(f"t,stage,individual,return_mean\n{t},1,0,-200.0\n")
+        recs = [_ev(t, 0, -200.0, [-200.0], 0, trained=0, updates=updates, steps=t)]
         (d / "events.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
     df = diagnostics_table(tmp_path).set_index("algorithm")
     assert df.loc["terl", "updates_b_vs_td3"] == pytest.approx(350 / 700)

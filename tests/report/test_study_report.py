@@ -24,24 +24,40 @@ from .test_stats import bootstrap_by_hand, p_by_hand
 # --------------------------------------------------------------------------- curve bands
 
 
-def test_mean_band_matches_an_independent_bootstrap():
-    rng = np.random.default_rng(1)
-    m = rng.normal(0.0, 1.0, size=(10, 4)) * np.array([1.0, 2.0, 5.0, 0.5]) + np.array([0.0, 3.0, -1.0, 10.0])
-    mean, lo, hi = stats.mean_band(m, reps=3000, seed=2)
-    assert mean == pytest.approx(m.mean(axis=0))
-    for j in range(m.shape[1]):  # each step on its own: the mean of resampled runs
-        want_lo, want_hi = bootstrap_by_hand([m[:, j]], lambda cols: float(np.mean(cols[0])), 3000, 5)
-        width = want_hi - want_lo
-        assert lo[j] == pytest.approx(want_lo, abs=0.1 * width) and hi[j] == pytest.approx(want_hi, abs=0.1 * width)
-        assert lo[j] < mean[j] < hi[j]
+def test_mean_band_is_the_student_t_interval_by_hand():
+    m = np.array([[1.0, 10.0], [2.0, 14.0], [6.0, 12.0]])
+    mean, lo, hi = stats.mean_band(m)
+    # column 0: mean 3, sample std sqrt(7), t(0.975, 2) = 4.302652729911275
+    half = 4.302652729911275 * 7 ** 0.5 / 3 ** 0.5
+    assert mean[0] == pytest.approx(3.0) and (lo[0], hi[0]) == (pytest.approx(3.0 - half), pytest.approx(3.0 + half))
+    half = 4.302652729911275 * 2.0 / 3 ** 0.5  # column 1: mean 12, sample std 2
+    assert (lo[1], hi[1]) == (pytest.approx(12.0 - half), pytest.approx(12.0 + half))
+
+
+def test_mean_band_covers_the_mean_95_percent_of_the_time_at_3_runs():
+    # the reason it is not a percentile bootstrap: at 3 runs that covers ~73%
+    rng = np.random.default_rng(0)
+    m = rng.normal(5.0, 2.0, size=(3, 20_000))
+    _, lo, hi = stats.mean_band(m)
+    cover = float(np.mean((lo <= 5.0) & (5.0 <= hi)))
+    assert 0.94 < cover < 0.96
 
 
 def test_mean_band_of_equal_runs_is_the_curve_and_of_one_run_is_none():
     curve = np.array([1.0, 5.0, 2.0])
-    mean, lo, hi = stats.mean_band(np.stack([curve] * 4), reps=200)
+    mean, lo, hi = stats.mean_band(np.stack([curve] * 4))
     assert mean == pytest.approx(curve) and lo == pytest.approx(curve) and hi == pytest.approx(curve)
-    mean, lo, hi = stats.mean_band(curve[None, :], reps=200)
+    mean, lo, hi = stats.mean_band(curve[None, :])
     assert mean == pytest.approx(curve) and np.isnan(lo).all() and np.isnan(hi).all()
+
+
+def test_a_non_finite_step_leaves_a_gap_not_an_error():
+    m = np.array([[1.0, 2.0, np.nan, 4.0], [3.0, 2.0, 5.0, 6.0], [2.0, 5.0, 1.0, 8.0]])
+    mean, lo, hi = stats.mean_band(m)
+    assert np.isnan(mean[2]) and np.isnan(lo[2]) and np.isnan(hi[2])
+    ok = [0, 1, 3]
+    mean_ok, lo_ok, hi_ok = stats.mean_band(m[:, ok])
+    assert mean[ok] == pytest.approx(mean_ok) and lo[ok] == pytest.approx(lo_ok) and hi[ok] == pytest.approx(hi_ok)
 
 
 # --------------------------------------------------------------------------- rank correlation
@@ -61,32 +77,60 @@ def test_stratified_spearman_by_hand():
     assert np.isnan(stats.stratified_spearman([1, 1, 1], [1, 2, 3], [0, 0, 0])[0])
 
 
-def test_spearman_ci_matches_an_independent_bootstrap_and_refuses_bad_input():
+def test_spearman_test_against_scipys_permutation_test():
+    from scipy.stats import permutation_test
+
     rng = np.random.default_rng(3)
-    x = rng.normal(size=25)
-    y = x + rng.normal(scale=1.5, size=25)
-    rho, lo, hi, n = stats.spearman_ci(x, y, reps=2000, seed=0)
-    assert n == 25 and rho == pytest.approx(spearmanr(x, y).statistic)
+    x = rng.normal(size=7)
+    y = x + rng.normal(scale=1.2, size=7)
+    rho, p, n = stats.spearman_test(x, y, permutations=20_000, seed=1)
+    ref = permutation_test((x,), lambda a: spearmanr(a, y).statistic, permutation_type="pairings",
+                           n_resamples=np.inf, alternative="two-sided")  # exact: all 7! pairings
+    assert n == 7 and rho == pytest.approx(spearmanr(x, y).statistic)
+    assert p == pytest.approx(ref.pvalue, abs=0.01)
 
-    def by_hand(seed):
-        r = np.random.default_rng(seed)
-        vals = []
-        for _ in range(2000):
-            i = r.integers(0, 25, 25)
-            vals.append(spearmanr(x[i], y[i]).statistic)
-        return np.percentile(vals, [2.5, 97.5])
 
-    want_lo, want_hi = by_hand(9)
-    width = want_hi - want_lo
-    assert lo == pytest.approx(want_lo, abs=0.1 * width) and hi == pytest.approx(want_hi, abs=0.1 * width)
-    assert lo < rho < hi
-    # below MIN_RUNS_FOR_RHO_CI runs: the point, no interval
-    r4 = stats.spearman_ci([1, 2, 3, 4], [1, 3, 2, 4])
-    assert r4[0] == pytest.approx(0.8) and np.isnan(r4[1]) and np.isnan(r4[2]) and r4[3] == 4
+def test_stratified_permutation_test_against_a_loop_written_here():
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.normal(size=6), rng.integers(0, 4, size=5).astype(float), np.ones(4)])
+    y = np.concatenate([x[:6] + rng.normal(size=6), rng.normal(size=5) * 100, rng.normal(size=4)])
+    s = ["a"] * 6 + ["b"] * 5 + ["c"] * 4  # task c: x constant, never counted
+    rho, p, n = stats.spearman_test(x, y, s, permutations=4000, seed=2)
+
+    def pooled(yy):
+        tot = 0.0
+        for k, size in (("a", 6), ("b", 5)):
+            sel = np.array(s) == k
+            tot += spearmanr(x[sel], yy[sel]).statistic * size
+        return tot / 11
+
+    assert n == 11 and rho == pytest.approx(pooled(y))
+    r = np.random.default_rng(8)
+    hits = 0
+    for _ in range(4000):
+        yy = y.copy()
+        for k in ("a", "b", "c"):
+            idx = np.flatnonzero(np.array(s) == k)
+            yy[idx] = yy[r.permutation(idx)]
+        hits += abs(pooled(yy)) >= abs(rho) - 1e-12
+    assert p == pytest.approx((1 + hits) / 4001, abs=0.025)
+
+
+def test_spearman_test_refuses_bad_input_and_says_nan_when_nothing_varies():
     with pytest.raises(ValueError, match="one value per run"):
-        stats.spearman_ci([1, 2, 3], [1, 2])
+        stats.spearman_test([1, 2, 3], [1, 2])
     with pytest.raises(ValueError, match="NaN"):
-        stats.spearman_ci([1, 2, float("nan")], [1, 2, 3])
+        stats.spearman_test([1, 2, float("nan")], [1, 2, 3])
+    rho, p, n = stats.spearman_test([0, 0, 0], [1, 2, 3])
+    assert np.isnan(rho) and np.isnan(p) and n == 0
+
+
+def test_holm_against_statsmodels():
+    multipletests = pytest.importorskip("statsmodels.stats.multitest").multipletests
+    ps = np.array([0.01, 0.04, 0.03, 0.2, 0.004])
+    assert stats.holm(ps) == pytest.approx(multipletests(ps, method="holm")[1])
+    with_nan = stats.holm([0.02, np.nan, 0.01])
+    assert np.isnan(with_nan[1]) and with_nan[[0, 2]] == pytest.approx(multipletests([0.02, 0.01], method="holm")[1])
 
 
 # --------------------------------------------------------------------------- outcome tables
@@ -112,7 +156,7 @@ def test_outcome_table_is_spearman_per_task_and_the_weighted_mean_pooled():
     rows.append({"env": "Hopper-v5", "seed": 0, "run_dir": "/runs/td3", "algorithm": "td3", "copies": 0})
     rows.append({"env": "Hopper-v5", "seed": 9, "run_dir": "/runs/unscored", "copies": 3, "b_share_stage2": 0.2})
     diag, sc = _diag_rows(rows), pd.DataFrame(scores)
-    out = outcome_table(diag, sc, reps=300, seed=0)
+    out = outcome_table(diag, sc, permutations=500, seed=0)
     assert set(out["diagnostic"]) == set(OUTCOME_DIAGNOSTICS)
     joined = diag.merge(sc, on="run_dir")
     for col in OUTCOME_DIAGNOSTICS:
@@ -121,29 +165,51 @@ def test_outcome_table_is_spearman_per_task_and_the_weighted_mean_pooled():
             per[env] = (spearmanr(g[col].astype(float), g["score"]).statistic, len(g))
             r = out[(out["diagnostic"] == col) & (out["task"] == env)].iloc[0]
             assert r["rho"] == pytest.approx(per[env][0]) and r["n_runs"] == len(g)
-            assert r["ci_low"] <= r["rho"] <= r["ci_high"]
+            assert 0 < r["p"] <= 1 and np.isnan(r["p_holm"])  # Holm only over the pooled column
         pooled = out[(out["diagnostic"] == col) & (out["task"] == stats.ALL_TASKS)].iloc[0]
         assert pooled["rho"] == pytest.approx(sum(r * n for r, n in per.values()) / 11) and pooled["n_counted"] == 11
+    head = out[out["task"] == stats.ALL_TASKS]
+    assert head["p_holm"].to_numpy() == pytest.approx(stats.holm(head["p"].to_numpy()))
+    assert (head["p_holm"] >= head["p"]).all()
 
 
 def test_copy_split_by_hand():
     rows, scores = [], []
-    for k, (copies, score) in enumerate([(0, 100.0), (0, 200.0), (0, 300.0), (2, 250.0), (5, 400.0), (1, 500.0)]):
-        rows.append({"env": "Hopper-v5", "seed": k, "run_dir": f"/r{k}", "copies": copies})
-        scores.append({"run_dir": f"/r{k}", "score": score})
-    rows.append({"env": "Hopper-v5", "seed": 9, "run_dir": "/never", "copies": 0, "stage2_t": None})  # no stage 2
+    hop = [(0, 100.0), (0, 200.0), (0, 300.0), (0, 150.0), (0, 50.0),
+           (2, 250.0), (5, 400.0), (1, 500.0), (3, 120.0), (1, 600.0)]
+    for k, (copies, score) in enumerate(hop):
+        rows.append({"env": "Hopper-v5", "seed": k, "run_dir": f"/h{k}", "copies": copies})
+        scores.append({"run_dir": f"/h{k}", "score": score})
+    rows.append({"env": "Hopper-v5", "seed": 99, "run_dir": "/never", "copies": 0, "stage2_t": None})  # no stage 2
     scores.append({"run_dir": "/never", "score": 9999.0})
-    rows.append({"env": "Walker2d-v5", "seed": 0, "run_dir": "/w0", "copies": 3})  # one group only
-    scores.append({"run_dir": "/w0", "score": 10.0})
-    t = copy_split_table(_diag_rows(rows), pd.DataFrame(scores), reps=300).set_index("task")
+    rows.append({"env": "Hopper-v5", "seed": 98, "run_dir": "/short", "copies": 0})  # ended short: left out
+    scores.append({"run_dir": "/short", "score": -9999.0, "short": True})
+    for k, (copies, score) in enumerate([(0, 10.0), (0, 20.0), (1, 30.0), (4, 15.0), (2, 40.0)]):
+        rows.append({"env": "Walker2d-v5", "seed": k, "run_dir": f"/w{k}", "copies": copies})
+        scores.append({"run_dir": f"/w{k}", "score": score})
+    rows.append({"env": "HalfCheetah-v5", "seed": 0, "run_dir": "/c0", "copies": 3})  # one group only
+    scores.append({"run_dir": "/c0", "score": 10.0})
+    sc = pd.DataFrame(scores).assign(short=lambda f: f["short"].fillna(False).astype(bool))
+    t = copy_split_table(_diag_rows(rows), sc, reps=300).set_index("task")
     h = t.loc["Hopper-v5"]
-    assert (h["n_zero"], h["n_some"]) == (3, 3)
-    assert (h["mean_zero"], h["mean_some"]) == (pytest.approx(200.0), pytest.approx(1150.0 / 3))
-    # 250 beats 100 and 200; 400 and 500 beat all three: 8 of 9 pairs
-    assert h["p_some"] == pytest.approx(p_by_hand([250.0, 400.0, 500.0], [100.0, 200.0, 300.0])) == pytest.approx(8 / 9)
+    zero, some = [100.0, 200.0, 300.0, 150.0, 50.0], [250.0, 400.0, 500.0, 120.0, 600.0]
+    assert (h["n_zero"], h["n_some"]) == (5, 5)
+    assert (h["mean_zero"], h["mean_some"]) == (pytest.approx(np.mean(zero)), pytest.approx(np.mean(some)))
+    assert h["p_some"] == pytest.approx(p_by_hand(some, zero)) == pytest.approx(21 / 25)
     assert h["ci_low"] <= h["p_some"] <= h["ci_high"]
-    w = t.loc["Walker2d-v5"]
-    assert (w["n_zero"], w["n_some"]) == (0, 1) and np.isnan(w["p_some"])
+    w = t.loc["Walker2d-v5"]  # 2 against 3 runs: the probability, but no interval
+    assert w["p_some"] == pytest.approx(p_by_hand([30.0, 15.0, 40.0], [10.0, 20.0])) and np.isnan(w["ci_low"])
+    c = t.loc["HalfCheetah-v5"]
+    assert (c["n_zero"], c["n_some"]) == (0, 1) and np.isnan(c["p_some"])
+
+
+def test_runs_short_of_their_budget_are_left_out_of_the_correlations(tmp_path):
+    rows = [{"env": "Hopper-v5", "seed": k, "run_dir": f"/h{k}", "copies": k, "b_changes": k % 3,
+             "b_share_stage2": 0.1 * k, "updates_b_vs_td3": 0.8, "stage2_t": 75_000 + k} for k in range(6)]
+    scores = pd.DataFrame({"run_dir": [f"/h{k}" for k in range(6)], "score": [5.0, 4.0, 3.0, 2.0, 1.0, 100.0],
+                           "short": [False] * 5 + [True]})
+    out = outcome_table(_diag_rows(rows), scores, permutations=200).set_index("diagnostic")
+    assert out.loc["copies", "n_runs"] == 5 and out.loc["copies", "rho"] == pytest.approx(-1.0)
 
 
 # --------------------------------------------------------------------------- runs on disk
@@ -201,7 +267,7 @@ def test_curves_have_ci_bands_and_the_published_td3_line(ablation_runs):
     rep = report.build(root, reps=200)
     c = rep.figures["fig3"]
     assert rep.figures["fig5"] is not None
-    hop = report.learning_curves(rep.df[rep.df["env"] == "Hopper-v5"], ["terl"], reps=200)
+    hop = report.learning_curves(rep.df[rep.df["env"] == "Hopper-v5"], ["terl"])
     assert (hop["ci_low"] <= hop["mean"] + 1e-9).all() and (hop["mean"] <= hop["ci_high"] + 1e-9).all()
     assert report.published_anchor(rep.df, "Hopper-v5") == (300_000.0, stats.PUBLISHED_TD3[300_000]["Hopper"])
     lines = {ax.get_title(): [ln for ln in ax.get_lines() if str(ln.get_label()).startswith("published TD3")]
@@ -229,7 +295,7 @@ def test_parse_seeds(text, want):
     assert report.parse_seeds(text) == want
 
 
-@pytest.mark.parametrize("text", ["", "a", "1-", "-1", "4-2", "1.5"])
+@pytest.mark.parametrize("text", ["", "a", "1-", "-1", "4-2", "1.5", "\u00b2"])
 def test_parse_seeds_refuses(text):
     with pytest.raises(ValueError):
         report.parse_seeds(text)
@@ -249,18 +315,14 @@ def test_seed_and_env_selection(ablation_runs, tmp_path, capsys):
     assert report.main([str(root), "--out", str(out), "--envs", "Ant-v5"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Ant-v5" in err and "Hopper-v5" in err
-    with pytest.raises(SystemExit) as exc:
-        report.main([str(root), "--out", str(out), "--seeds", "5-2"])
-    assert exc.value.code == 2 and "--seeds" in capsys.readouterr().err
-    assert report.main([str(root), "--out", str(out), "--seeds", "7"]) == 2
-    assert "seed(s) 7" in capsys.readouterr().err
+    assert report.main([str(root), "--out", str(out), "--seeds", "5-2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--seeds" in err and "2-5" in err
+    # one seed of the list missing is an error too, naming the seeds there are
+    assert report.main([str(root), "--out", str(out), "--seeds", "0,7"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "seed(s) 7" in err and "0, 1, 2" in err
+    assert report.main([str(root), "--out", str(out), "--envs", " , "]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
     assert sorted(p.name for p in out.iterdir()) == before
 
-
-def test_a_non_finite_step_leaves_a_gap_not_an_error():
-    m = np.array([[1.0, 2.0, np.nan, 4.0], [3.0, 2.0, 5.0, 6.0], [2.0, 5.0, 1.0, 8.0]])
-    mean, lo, hi = stats.mean_band(m, reps=300)
-    assert np.isnan(mean[2]) and np.isnan(lo[2]) and np.isnan(hi[2])
-    ok = [0, 1, 3]
-    _, lo_ok, hi_ok = stats.mean_band(m[:, ok], reps=300)
-    assert lo[ok] == pytest.approx(lo_ok) and hi[ok] == pytest.approx(hi_ok)
