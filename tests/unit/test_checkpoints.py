@@ -262,3 +262,39 @@ def test_checkpoints_from_before_manifests_need_the_trust_flag(stopped, tmp_path
     assert any("used unverified" in x for x in prep.notes)
     line = _one_error_line(capsys, ["--trust-checkpoint", "--out", str(tmp_path / "x")])
     assert "--trust-checkpoint only applies to --resume" in line
+
+
+def test_a_second_ctrl_c_during_the_stop_checkpoint_closes_tb_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    """The stop path itself interrupted (a second Ctrl-C while the stop checkpoint is written):
+    the interrupt reaches the caller, the TensorBoard files are closed, and the checkpoints
+    already complete are untouched."""
+    from terl_ray.core import outputs as outputs_mod
+    from terl_ray.loops.coordinator_service import CoordinatorService
+    from terl_ray.run import Prepared, execute
+
+    closed = []
+    real_close = outputs_mod.RunOutputs.close
+    monkeypatch.setattr(outputs_mod.RunOutputs, "close", lambda self: (closed.append(True), real_close(self)))
+    real_ckpt = CoordinatorService.checkpoint
+    calls = []
+
+    def second_ctrl_c(self):
+        # calls 1 and 2: the checkpoints each iteration takes (every 800 steps); call 3: the
+        # stop checkpoint after stop_after_iterations=2, interrupted
+        calls.append(True)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_ckpt(self)
+
+    cfg = run_config(TERL)
+    d = tmp_path / "run"
+    d.mkdir()
+    monkeypatch.setattr(CoordinatorService, "checkpoint", second_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        execute(Prepared(cfg, d, None, 0), progress="off", local=True, stop_after_iterations=2, quiet=True)
+    assert closed == [True] and len(calls) == 3
+    # the two complete checkpoints (t = 800, 1,600) stay, and verify; no summary was written
+    ckpts = list_checkpoints(d)
+    assert len(ckpts) == 2 and not (d / "summary.json").exists()
+    for c in ckpts:
+        assert verify(c) is None
