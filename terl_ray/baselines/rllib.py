@@ -77,7 +77,6 @@ import argparse
 import json
 import os
 import pickle
-import shutil
 import signal
 import sys
 import threading
@@ -87,8 +86,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from terl_ray.core.checkpoints import FORMAT as CHECKPOINT_FORMAT
-from terl_ray.core.checkpoints import CHECKPOINT_PREFIX, CheckpointError, choose, set_aside, write_manifest
+from terl_ray.core.checkpoints import CheckpointError, begin_checkpoint, choose, commit_checkpoint, set_aside
+from terl_ray.core.checkpoints import list_checkpoints as core_list_checkpoints
 from terl_ray.algorithms.config import RLLIB_ALGOS, RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
 from terl_ray.loops.base import RunLoop
@@ -384,11 +383,7 @@ def untrusted(where: str | Path) -> CheckpointError:
 
 def list_checkpoints(run_dir: str | Path) -> list[Path]:
     """Complete checkpoints of an RLlib run, oldest first."""
-    root = Path(run_dir) / "checkpoints"
-    if not root.is_dir():
-        return []
-    return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(CHECKPOINT_PREFIX)
-                  and (p / STATE_FILE).is_file())
+    return core_list_checkpoints(run_dir, STATE_FILE)
 
 
 class RLlibRun(RunLoop):
@@ -461,27 +456,15 @@ class RLlibRun(RunLoop):
         out), the test env's RNG and our counters, to ``checkpoints/step_<t>/``;
         atomically; old ones pruned."""
         t0 = time.perf_counter()
-        final = self.checkpoint_path(run_dir)
-        root = final.parent
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = root / f".tmp_{final.name}_{os.getpid()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir()
+        tmp, final = begin_checkpoint(run_dir, self.t, subdirs=())
         self.advance_checkpoint_mark()
         self.algo.save_to_path(str((tmp / ALGO_DIR).resolve()))
         buf = getattr(self.algo, "local_replay_buffer", None)
         if buf is not None:
             with open(tmp / BUFFER_FILE, "wb") as fh:
                 pickle.dump(buf.get_state(), fh, protocol=pickle.HIGHEST_PROTOCOL)
-        (tmp / "config.json").write_text(json.dumps(to_dict(self.cfg)))
-        (tmp / STATE_FILE).write_text(json.dumps({**self.state(), "checkpoint_format": CHECKPOINT_FORMAT}))
-        write_manifest(tmp, self.t)  # last: every other file is complete (terl_ray.core.checkpoints)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-        for old in list_checkpoints(run_dir)[: -self.cfg.keep_checkpoints]:
-            shutil.rmtree(old, ignore_errors=True)
+        # the state, the config, then the manifest; moved into place atomically, old ones pruned
+        commit_checkpoint(tmp, final, run_dir, self.state(), self.cfg, state_file=STATE_FILE)
         self.timing["checkpoint_s"] += time.perf_counter() - t0
         return final
 

@@ -301,41 +301,47 @@ def probe(ckpt: str | Path) -> None:
 CHECKPOINT_PREFIX = PREFIX
 
 
-def begin_checkpoint(run_dir: str | Path, t: int) -> tuple[Path, Path]:
-    """A fresh temporary folder for the checkpoint at step ``t``, and its final path."""
+def begin_checkpoint(run_dir: str | Path, t: int, subdirs: tuple[str, ...] = ("individuals",)) -> tuple[Path, Path]:
+    """A fresh temporary folder for the checkpoint at step ``t`` (with ``subdirs`` made in
+    it), and its final path."""
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"{CHECKPOINT_PREFIX}{t:010d}"
     tmp = root / f".tmp_{CHECKPOINT_PREFIX}{t:010d}_{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    (tmp / "individuals").mkdir(parents=True)
+    tmp.mkdir(parents=True)
+    for sub in subdirs:
+        (tmp / sub).mkdir(parents=True)
     return tmp, final
 
 
-def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunSettings) -> Path:
-    """Write the driver's state and the config, move ``tmp`` into place atomically and drop
-    the checkpoints beyond ``keep_checkpoints``. Returns the checkpoint folder."""
+def commit_checkpoint(tmp: Path, final: Path, run_dir: str | Path, state: dict, cfg: RunSettings,
+                      state_file: str = "coordinator.json") -> Path:
+    """Write the driver's state (as ``state_file``) and the config, then the manifest, move
+    ``tmp`` into place atomically and drop the checkpoints beyond ``keep_checkpoints``.
+    Returns the checkpoint folder."""
     # checkpoint_format: this checkpoint has a manifest (one without it is then damaged).
-    (tmp / "coordinator.json").write_text(json.dumps({**state, "checkpoint_format": FORMAT}))
+    (tmp / state_file).write_text(json.dumps({**state, "checkpoint_format": FORMAT}))
     (tmp / "config.json").write_text(json.dumps(to_dict(cfg)))
     write_manifest(tmp, int(final.name[len(CHECKPOINT_PREFIX):]))  # last: every other file is complete
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    for old in list_checkpoints(run_dir)[: -cfg.keep_checkpoints]:
+    for old in list_checkpoints(run_dir, state_file)[: -cfg.keep_checkpoints]:
         shutil.rmtree(old, ignore_errors=True)
     return final
 
 
-def list_checkpoints(run_dir: str | Path) -> list[Path]:
-    """Complete checkpoints of a run, oldest first (not verified: ``--resume`` picks the
-    newest that matches its manifest, :func:`terl_ray.core.checkpoints.choose`)."""
+def list_checkpoints(run_dir: str | Path, state_file: str = "coordinator.json") -> list[Path]:
+    """Complete checkpoints of a run (those holding ``state_file``), oldest first (not
+    verified: ``--resume`` picks the newest that matches its manifest,
+    :func:`terl_ray.core.checkpoints.choose`)."""
     root = Path(run_dir) / "checkpoints"
     if not root.is_dir():
         return []
     return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith(CHECKPOINT_PREFIX)
-                  and (p / "coordinator.json").is_file())
+                  and (p / state_file).is_file())
 
 
 def checkpoint_config(ckpt: str | Path, cls: type) -> Any:
