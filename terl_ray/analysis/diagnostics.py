@@ -29,10 +29,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from terl_ray.analysis.results import _run_dirs, run_info
-
-#: A run counts as having reached its budget from this fraction short of it (as the report's).
-BUDGET_TOLERANCE = 0.01
+from terl_ray.analysis.results import BUDGET_TOLERANCE, _run_dirs, run_info
 from terl_ray.algorithms.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
 
 #: The algorithms whose event log has Algorithm 1's records (TD3 is TERL with n = 1).
@@ -272,19 +269,23 @@ def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
 
 def outcome_runs(diag: pd.DataFrame, scores: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """The TERL rows of ``diag`` (variant 'terl') with each run's ``score`` (``scores``:
-    run_dir, score and, from the report, ``short``), and the run folders left out because
-    they ended short of their budget: their counts and their last test are of a shorter run,
-    and counts grow with t, so they would make a correlation of their own."""
+    run_dir, score and, from the report, ``short``), and the run folders left out: those that
+    ended short of their budget, and those of another budget than their task's most common
+    one. Counts and returns grow with t, so a shorter run, or a mix of budgets, would make a
+    correlation of their own."""
     terl = diag[(diag["algorithm"] == "terl") & (diag["variant"] == "terl")]
     sc = scores.drop_duplicates("run_dir").set_index("run_dir")
     out = terl.assign(score=terl["run_dir"].map(sc["score"]).astype(float))
     out = out[np.isfinite(out["score"])]
-    short: list[str] = []
+    drop = pd.Series(False, index=out.index)
     if "short" in sc:
-        is_short = out["run_dir"].map(sc["short"]).fillna(False).astype(bool)
-        short = sorted(out[is_short]["run_dir"])
-        out = out[~is_short]
-    return out, short
+        drop |= out["run_dir"].map(sc["short"]).fillna(False).astype(bool)
+    for _, g in out.groupby("env"):
+        budgets = g["total_steps"].astype(float)
+        modal = budgets.mode()
+        if len(modal):
+            drop[g.index] |= (budgets != modal.max()).to_numpy()  # a tie: the larger budget
+    return out[~drop], sorted(out[drop]["run_dir"])
 
 
 def outcome_table(diag: pd.DataFrame, scores: pd.DataFrame, permutations: int | None = None,
@@ -301,8 +302,9 @@ def outcome_table(diag: pd.DataFrame, scores: pd.DataFrame, permutations: int | 
     short (the report's final returns); runs short of their budget are left out.
 
     A correlation over runs, not a cause: a run whose b found a good policy early can make
-    fewer copies because its B[b] is hard to beat. Within a task "b's updates / TD3's" has one
-    denominator, so its rho is that of b's updates. Columns :data:`OUTCOME_COLUMNS`:
+    fewer copies because its B[b] is hard to beat. Within a task (one budget: see
+    :func:`outcome_runs`) "b's updates / TD3's" has one denominator, so its rho is that of
+    b's updates. Columns :data:`OUTCOME_COLUMNS`:
     ``n_runs`` the TERL runs with the count known, ``n_counted`` those of tasks where both
     vary (NaN rho when none)."""
     from terl_ray.analysis import stats
@@ -364,6 +366,11 @@ def _num(v: float, fmt: str) -> str:
     return "–" if v is None or not np.isfinite(v) else fmt.format(v)
 
 
+def _p(p: float) -> str:
+    """'= 0.04', or '< 0.001' below it (a permutation p is never 0)."""
+    return "< 0.001" if p < 0.001 else f"= {p:.3f}" if p < 0.01 else f"= {p:.2f}"
+
+
 def outcome_markdown(outcome: pd.DataFrame, split: pd.DataFrame) -> str:
     """The two tables of :func:`outcome_table` and :func:`copy_split_table` as Markdown."""
     if outcome.empty:
@@ -379,11 +386,12 @@ def outcome_markdown(outcome: pd.DataFrame, split: pd.DataFrame) -> str:
                 continue
             r = r.iloc[0]
             if not np.isfinite(r["rho"]):
-                why = "one run" if int(r["n_runs"]) < 2 else "no rank order: constant"
+                why = ("one run" if int(r["n_runs"]) < 2 else
+                       "no task with two runs that vary" if task == "all tasks" else "no rank order: constant")
                 cells.append(f"– ({why}, n = {int(r['n_runs'])})")
                 continue
-            holm = "" if not np.isfinite(r["p_holm"]) else f", Holm {r['p_holm']:.2f}"
-            cells.append(f"{r['rho']:+.2f} (p = {r['p']:.2f}{holm}; n = {int(r['n_counted'])})")
+            holm = "" if not np.isfinite(r["p_holm"]) else f", Holm {_p(r['p_holm'])}"
+            cells.append(f"{r['rho']:+.2f} (p {_p(r['p'])}{holm}; n = {int(r['n_counted'])})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     out = "\n".join(lines) + "\n"
     if not split.empty:

@@ -70,7 +70,7 @@ from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_s
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
+from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -229,9 +229,6 @@ def colours(variants: Sequence[str]) -> dict[str, str]:
 # --------------------------------------------------------------------------- tables
 
 
-#: Table 2 notes "different budgets" when the algorithms' last steps in one environment are
-#: more than this fraction apart (a run ends with the episode that reaches its budget).
-BUDGET_TOLERANCE = 0.01
 
 #: The late-training table averages each run's tests over this last fraction of its budget.
 LATE_FRACTION = 0.1
@@ -1175,7 +1172,8 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     if not diagnostics.empty:
         _, short_runs = outcome_runs(diagnostics, finals)
         if short_runs:
-            notes["outcome"].append("left out of the correlations, ended short of their budget: "
+            notes["outcome"].append("left out of the correlations, ended short of their budget or at "
+                                    "another budget than their task's most common one: "
                                     + ", ".join(f"`{r}`" for r in short_runs))
     outcome = outcome_table(diagnostics, finals, seed=seed) if not diagnostics.empty else None
     split = copy_split_table(diagnostics, finals, reps, seed) if not diagnostics.empty else None
@@ -1290,7 +1288,7 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
         ("fig3", "Figure 3: learning curves",
          "Test return against environment steps (all individuals' steps count for TERL); mean over seeds "
          "with its 95% confidence interval as a band (n in the legend; Student-t, mean ± t(0.975, n − 1) "
-         "s / √n at each step: at 3 seeds ± 2.48 sample std / √3, wide, as few seeds are), read at common "
+         "s / √n at each step: at 3 seeds ± 4.30 s / √3 ≈ ± 2.48 s, wide, as few seeds are), read at common "
          "steps: each run's tests are "
          "interpolated linearly onto one grid per algorithm and task (the union of their test steps from "
          "the latest first test to the earliest last test, never extrapolated), so every point averages "
@@ -1349,15 +1347,16 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                        "preset), and pooled over the tasks as the per-task rho weighted by runs (over the tasks "
                        "where both vary, so that the tasks' different scales and counts do not make a "
                        "correlation of their own), each with its two-sided permutation p-value (the final "
-                       f"returns shuffled within each task, {stats.PERMUTATIONS:,} times) and, in the pooled "
-                       "column, Holm's adjustment over the five counts. Then, per task, the runs whose stage 2 "
+                       f"returns shuffled within each task, {stats.PERMUTATIONS:,} times) and, in the headline "
+                       "column (pooled, or the one task), Holm's adjustment over the five counts. Runs are "
+                       "compared within a task at its most common budget. Then, per task, the runs whose stage 2 "
                        "made no copy into b against those that made some (P(with > without): rliable's "
                        "probability of improvement; its 95% CI only with 5 runs or more in each group). Runs "
                        "that ended short of their budget are left out. **Correlation over runs, not cause**: a "
                        "run whose b found a good policy early can make fewer copies because its B[b] is hard to "
                        "beat, and fewer copies need not make the run worse. With 3 runs a task's rho can only "
-                       "be 0, ±0.5 or ±1 (±0.87 with ties) and its p-value is at least 1/3: such cells cannot "
-                       "be told from no correlation. CSV: "
+                       "be ±0.5 or ±1 (also 0 or ±0.87 with ties) and its p-value is at least 1/3: such cells "
+                       "cannot be told from no correlation. CSV: "
                        f"[{files['outcome_csv']}]({files['outcome_csv']}), "
                        f"[{files['copies_csv']}]({files['copies_csv']}).\n")
             if rep.notes.get("outcome"):

@@ -58,6 +58,11 @@ COLUMNS = ["algorithm", "variant", "env", "seed", "t", "stage", "return_mean", "
 RUN_COLUMNS = ["run_dir", "algorithm", "variant", "env", "seed", "pop_size", "ratio",
                "total_steps", "stage2_t", "num_tests", "last_t", "complete"]
 
+#: A run has reached its budget from this fraction short of it, and past it beyond this
+#: fraction over it (a run ends with the episode or generation that reaches its budget):
+#: the report's † / ‡ marks, its "different budgets" note, and the diagnostics' finished runs.
+BUDGET_TOLERANCE = 0.01
+
 #: The two ablation variants of the paper's Figure 5.
 STAGE_ABLATIONS = ("exploration-only", "exploitation-only")
 #: Every ablation variant: the paper's two, and TERL with the copy rule ``own_best``

@@ -263,8 +263,8 @@ def mean_band(curves: np.ndarray, size: float = CI_SIZE) -> tuple[np.ndarray, np
     """(mean, lower, upper) at each step of a (runs x steps) matrix of learning curves: the
     mean over runs with its Student-t confidence interval, mean +- t(1 - (1 - size) / 2,
     n - 1) * s / sqrt(n), s the sample std (ddof 1), step by step. Not a bootstrap: with 3
-    to 5 runs a percentile bootstrap's ends are nearly always the lowest and highest run, a
-    band that covers the mean about 73% (n = 3) to 83% (n = 5) of the time, not 95%; the t
+    runs a percentile bootstrap's ends are nearly always the lowest and highest run, and with
+    3 to 5 runs it covers the mean about 73% (n = 3) to 84% (n = 5) of the time, not 95%; the t
     interval holds its coverage where the runs' mean is near normal and is the honest width
     at few seeds. One run gives no interval (NaN); a step where a run's test is not finite
     gives NaN (a gap in the curve and its band)."""
@@ -326,8 +326,8 @@ def spearman_test(x: Sequence[float], y: Sequence[float], strata: Sequence | Non
     p-value: y shuffled among the runs of each stratum (so each task keeps its own scores and
     only their pairing with x changes), ``permutations`` times from
     ``numpy.random.default_rng(seed)``, p = (1 + #{|rho*| >= |rho|}) / (1 + permutations).
-    Exact for any n, no normality assumed, and the strata counted never change under a
-    shuffle. Association over runs, not cause. NaN p when no stratum counts."""
+    Valid at any n (a Monte Carlo test with the +1 correction), no normality assumed, and the
+    strata counted never change under a shuffle. Association over runs, not cause. NaN p when no stratum counts."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     s = np.zeros(len(x), int) if strata is None else np.asarray(strata)
     if not (len(x) == len(y) == len(s)):

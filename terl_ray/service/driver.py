@@ -327,18 +327,18 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
         stopped = True
         if bar is not None:
             bar.close()
-        print("\nstopping: writing a checkpoint ...", flush=True)
         try:
+            print("\nstopping: writing a checkpoint ...", flush=True)
             # Queued behind the iteration the coordinator may still be running: that iteration
             # finishes, its events are logged, then the checkpoint counts them.
             call("checkpoint")
+            print(f"stopped at t={call('progress')['t']}; continue with: "
+                  f"python -m terl_ray.run --resume {run_dir}", flush=True)
         except BaseException:
-            # A second Ctrl-C (or an error) during the stop checkpoint: the checkpoint is
-            # atomic (the last complete one stays), and the TensorBoard files are closed.
+            # A second Ctrl-C (or an error) on the way out: the checkpoint is atomic (the last
+            # complete one stays), and the TensorBoard files are closed.
             outputs.close()
             raise
-        print(f"stopped at t={call('progress')['t']}; continue with: "
-              f"python -m terl_ray.run --resume {run_dir}", flush=True)
     except BaseException:
         outputs.close()
         raise

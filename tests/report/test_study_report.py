@@ -326,3 +326,53 @@ def test_seed_and_env_selection(ablation_runs, tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
     assert sorted(p.name for p in out.iterdir()) == before
 
+
+
+def test_the_published_line_follows_the_drawn_runs_budget(tmp_path):
+    root = tmp_path / "mixed"
+    for seed in (0, 1):
+        _run(root, "Hopper-v5", "terl", seed, 1000.0 + seed)
+        _run(root, "Hopper-v5", "td3", seed, 1100.0 + seed, algo="td3")
+        _run(root, "Hopper-v5", "explore", seed, 900.0 + seed, budget=500_000, terl={"ratio": 1.0})
+    rep = report.build(root, reps=100)
+    assert report.published_anchor(rep.df, "Hopper-v5") is None  # 300k and 500k runs: no one line
+
+    def published(fig):
+        return [ln for ax in fig.axes for ln in ax.get_lines() if str(ln.get_label()).startswith("published TD3")]
+
+    # Figure 3 draws TERL and TD3 (both 300k): the line; Figure 5 adds the 500k variant: none
+    assert len(published(rep.figures["fig3"])) == 1 and not published(rep.figures["fig5"])
+
+
+def _logged_run(root: Path, seed: int, copies: int, final: float, last_t: int = 300_000) -> Path:
+    """A TERL run folder with an event log: the stage switch, then `copies` stage-2 copies."""
+    import json
+
+    d = _run(root, "Hopper-v5", "terl", seed, final)
+    if last_t != 300_000:  # cut its tests back: it ended short
+        rows = [r for r in (d / "tests.csv").read_text().splitlines()[1:] if int(r.split(",")[0]) <= last_t]
+        (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n"
+                                     + "".join(r + "\n" for r in rows))
+    recs = [{"kind": "evaluation", "t": 1000, "stage": 1, "individual": 1, "fitness": 10.0, "steps": 1000,
+             "B": [None, 10.0], "b": 1, "e": 1, "copied_to_best": False, "trained": 1, "updates": 1000},
+            {"kind": "stage", "t": 75_000, "stage": 2}]
+    for k in range(copies):
+        recs.append({"kind": "evaluation", "t": 80_000 + k, "stage": 2, "individual": 0, "fitness": 20.0 + k,
+                     "steps": 1, "B": [20.0 + k, 20.0 + k], "b": 1, "e": 0, "copied_to_best": True,
+                     "trained": 1, "updates": 1})
+    (d / "events.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    return d
+
+
+def test_the_report_leaves_short_runs_out_of_the_correlations_and_says_so(tmp_path):
+    root = tmp_path / "logged"
+    for seed, (copies, final) in enumerate([(0, 100.0), (1, 300.0), (2, 200.0), (3, 500.0), (4, 400.0)]):
+        _logged_run(root, seed, copies, final)
+    short = _logged_run(root, 5, 9, -50.0, last_t=200_000)
+    files = report.make_report([root], tmp_path / "rep", reps=100)
+    out = pd.read_csv(files["outcome_csv"]).set_index("diagnostic")
+    # copies 0..4 against finals 100, 300, 200, 500, 400: rho = 0.8 on the five full runs
+    assert out.loc["copies", "n_runs"] == 5 and out.loc["copies", "rho"] == pytest.approx(0.8)
+    md = (tmp_path / "rep" / "report.md").read_text()
+    section = md.split("### The event logs against the outcome")[1]
+    assert "ended short of their budget" in section and str(short.resolve()) in section

@@ -298,3 +298,34 @@ def test_a_second_ctrl_c_during_the_stop_checkpoint_closes_tb_and_keeps_the_last
     assert len(ckpts) == 2 and not (d / "summary.json").exists()
     for c in ckpts:
         assert verify(c) is None
+
+
+def test_an_interrupt_after_the_stop_checkpoint_also_closes_tb(tmp_path, monkeypatch):
+    """Ctrl-C again while the driver reads where it stopped (after the stop checkpoint):
+    the TensorBoard files are closed, and the stop checkpoint is complete."""
+    from terl_ray.core import outputs as outputs_mod
+    from terl_ray.loops.coordinator_service import CoordinatorService
+    from terl_ray.run import Prepared, execute
+
+    closed, ckpts = [], []
+    real_close, real_ckpt, real_progress = (outputs_mod.RunOutputs.close, CoordinatorService.checkpoint,
+                                            CoordinatorService.progress)
+    monkeypatch.setattr(outputs_mod.RunOutputs, "close", lambda self: (closed.append(True), real_close(self)))
+    monkeypatch.setattr(CoordinatorService, "checkpoint", lambda self: (ckpts.append(True), real_ckpt(self))[1])
+
+    def progress(self):
+        if len(ckpts) == 3:  # the stop checkpoint is written: the driver asks where it stopped
+            raise KeyboardInterrupt
+        return real_progress(self)
+
+    monkeypatch.setattr(CoordinatorService, "progress", progress)
+    d = tmp_path / "run"
+    d.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        execute(Prepared(run_config(TERL), d, None, 0), progress="off", local=True, stop_after_iterations=2,
+                quiet=True)
+    assert closed == [True] and len(ckpts) == 3
+    # the stop checkpoint is at the step of the last iteration's (1,600): it replaced it
+    kept = list_checkpoints(d)
+    assert [c.name for c in kept] == ["step_0000000800", "step_0000001600"]
+    assert all(verify(c) is None for c in kept)
