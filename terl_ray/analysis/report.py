@@ -1369,8 +1369,32 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
     return "\n".join(out)
 
 
+def shareable_run_dirs(df: pd.DataFrame, base: str | Path | None = None) -> pd.DataFrame:
+    """``df`` with its ``run_dir`` column as written to a report's files: relative to
+    ``base`` (default: the current folder) for a run under it, so that a report committed
+    beside its runs names them as the repository does on any machine; absolute otherwise."""
+    if "run_dir" not in df.columns or df.empty:
+        return df
+    root = Path(base if base is not None else Path.cwd()).resolve()
+
+    def rel(value: Any) -> Any:
+        if not isinstance(value, str):
+            return value
+        p = Path(value)
+        try:
+            return p.resolve().relative_to(root).as_posix()
+        except ValueError:
+            return value
+
+    out = df.copy()
+    out["run_dir"] = out["run_dir"].map(rel)
+    return out
+
+
 def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
-    """Write the report's files into ``out_dir``; returns name -> path of what was written."""
+    """Write the report's files into ``out_dir``; returns name -> path of what was written.
+    The ``run_dir`` columns of diagnostics.csv, runs.csv and results.parquet are relative
+    to the current folder for the runs under it (:func:`shareable_run_dirs`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
@@ -1397,15 +1421,15 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
         if fig is not None:
             fig.savefig(path(key))
     if not rep.diagnostics.empty:
-        rep.diagnostics.to_csv(path("diagnostics_csv"), index=False)
+        shareable_run_dirs(rep.diagnostics).to_csv(path("diagnostics_csv"), index=False)
     if not rep.outcome.empty:
         rep.outcome.to_csv(path("outcome_csv"), index=False)
         rep.copy_split.to_csv(path("copies_csv"), index=False)
     if rep.ablation_stats is not None and not rep.ablation_stats.iqm.empty:
         rep.ablation_stats.iqm.to_csv(path("abl_iqm_csv"), index=False)
         rep.ablation_stats.improvement.to_csv(path("abl_poi_csv"), index=False)
-    rep.runs.to_csv(path("runs_csv"), index=False)
-    to_parquet(rep.df, path("parquet"))
+    shareable_run_dirs(rep.runs).to_csv(path("runs_csv"), index=False)
+    to_parquet(shareable_run_dirs(rep.df), path("parquet"))
     path("report").write_text(render_markdown(rep, FILES), encoding="utf-8")
     for key, name in FILES.items():  # a piece not made this time must not linger from an older report
         if key not in written and (out / name).is_file():

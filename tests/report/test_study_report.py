@@ -376,3 +376,33 @@ def test_the_report_leaves_short_runs_out_of_the_correlations_and_says_so(tmp_pa
     md = (tmp_path / "rep" / "report.md").read_text()
     section = md.split("### The event logs against the outcome")[1]
     assert "ended short of their budget" in section and str(short.resolve()) in section
+
+
+def test_report_files_name_the_runs_under_the_current_folder_relatively(ablation_runs, tmp_path, monkeypatch):
+    # A report committed beside its runs must not carry this machine's absolute paths.
+    root, _ = ablation_runs
+    monkeypatch.chdir(root.parent)
+    out = tmp_path / "rel"
+    assert report.main([str(root), "--out", str(out), "--envs", "Hopper-v5", "--bootstrap-reps", "50"]) == 0
+    tables = [pd.read_csv(out / "runs.csv"), pd.read_parquet(out / "results.parquet")]
+    if (out / "diagnostics.csv").is_file():
+        tables.append(pd.read_csv(out / "diagnostics.csv"))
+    for df in tables:
+        dirs = set(df["run_dir"])
+        assert dirs and all(not Path(d).is_absolute() and d.startswith(root.name + "/") for d in dirs)
+        assert all((root.parent / d / "tests.csv").is_file() for d in dirs)
+    # from a folder the runs are not under, the paths stay absolute (and still name the runs)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    out2 = tmp_path / "abs"
+    assert report.main([str(root), "--out", str(out2), "--envs", "Hopper-v5", "--bootstrap-reps", "50"]) == 0
+    dirs = set(pd.read_csv(out2 / "runs.csv")["run_dir"])
+    assert dirs and all(Path(d).is_absolute() and (Path(d) / "tests.csv").is_file() for d in dirs)
+
+
+def test_shareable_run_dirs_leaves_other_columns_and_non_paths_alone(tmp_path):
+    df = pd.DataFrame({"run_dir": [str(tmp_path / "a" / "r1"), "/elsewhere/r2", None], "x": [1, 2, 3]})
+    got = report.shareable_run_dirs(df, base=tmp_path)
+    assert list(got["run_dir"][:2]) == ["a/r1", "/elsewhere/r2"] and pd.isna(got["run_dir"][2])
+    assert list(got["x"]) == [1, 2, 3] and list(df["run_dir"])[0] == str(tmp_path / "a" / "r1")  # input unchanged
