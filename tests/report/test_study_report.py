@@ -384,10 +384,10 @@ def test_report_files_name_the_runs_under_the_current_folder_relatively(ablation
     monkeypatch.chdir(root.parent)
     out = tmp_path / "rel"
     assert report.main([str(root), "--out", str(out), "--envs", "Hopper-v5", "--bootstrap-reps", "50"]) == 0
-    tables = [pd.read_csv(out / "runs.csv"), pd.read_parquet(out / "results.parquet")]
-    if (out / "diagnostics.csv").is_file():
-        tables.append(pd.read_csv(out / "diagnostics.csv"))
-    for df in tables:
+    # (these runs have no event logs, so no diagnostics.csv: write_report passes it through
+    # the same shareable_run_dirs, checked on its own below)
+    assert not (out / "diagnostics.csv").exists()
+    for df in (pd.read_csv(out / "runs.csv"), pd.read_parquet(out / "results.parquet")):
         dirs = set(df["run_dir"])
         assert dirs and all(not Path(d).is_absolute() and d.startswith(root.name + "/") for d in dirs)
         assert all((root.parent / d / "tests.csv").is_file() for d in dirs)
