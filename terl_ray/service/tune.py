@@ -13,7 +13,8 @@ The trial folder holds our run files (``config.yaml``, ``events.jsonl``, ``tests
 steps), with a Tune checkpoint attached whenever the run wrote one (every
 ``checkpoint_every`` steps); an interrupted experiment resumes from those
 (``--resume``: finished trials stay finished, unfinished and errored ones continue from
-their latest Tune checkpoint). Each trial also writes ``commit.txt``: the commit of the
+their latest Tune checkpoint; a grid stopped before every trial finished prints that
+command and exits with 130). Each trial also writes ``commit.txt``: the commit of the
 tree that started it, then one line per start and the finish.
 
 ``--export DIR`` runs nothing: it copies every finished trial's small files into
@@ -28,6 +29,7 @@ import argparse
 import gzip
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -107,6 +109,47 @@ EXPORT_FILES = ("config.yaml", "tests.csv", "summary.json")
 EXPORT_OPTIONAL = ("learning_curve.png", "commit.txt")
 
 
+def trial_finished(trial_dir: Path) -> bool:
+    """The trial in ``trial_dir`` ran to its budget: its summary.json exists and does not
+    say the run stopped (on an error, or a Ctrl-C before its end)."""
+    summary = Path(trial_dir) / "summary.json"
+    if not summary.is_file():
+        return False
+    try:
+        return not json.loads(summary.read_text()).get("stopped")
+    except (OSError, ValueError):
+        return False
+
+
+def unfinished_trials(exp: Experiment, exp_dir: str | Path) -> list[str]:
+    """The grid's trials (by name) that have not finished under ``exp_dir``."""
+    return [trial_name(c) for c in exp.trials if not trial_finished(Path(exp_dir) / trial_name(c))]
+
+
+def resume_command(args: argparse.Namespace) -> str:
+    """The command that continues this experiment: the same grid file and storage (and
+    ``--smoke`` / ``--address`` / ``--num-cpus`` where given), with ``--resume``."""
+    cmd = ["python", "-m", "terl_ray.tune", args.config]
+    if args.smoke:
+        cmd.append("--smoke")
+    if args.storage:
+        cmd += ["--storage", args.storage]
+    if args.address:
+        cmd += ["--address", args.address]
+    if args.num_cpus != 2:
+        cmd += ["--num-cpus", str(args.num_cpus)]
+    return " ".join(shlex.quote(c) for c in cmd + ["--resume"])
+
+
+def resume_hint(args: argparse.Namespace, exp: Experiment, exp_dir: str | Path) -> str | None:
+    """``N of M trials not finished; continue with: <command>``, or None when every trial
+    of the grid has finished."""
+    left = unfinished_trials(exp, exp_dir)
+    if not left:
+        return None
+    return f"{len(left)} of {len(exp.trials)} trials not finished; continue with: {resume_command(args)}"
+
+
 def _same_run(trial_cfg: RunConfig, grid_cfg: RunConfig) -> bool:
     """The trial ran the grid's config (where it runs, ``resources``, may differ)."""
     a, b = to_dict(trial_cfg), to_dict(grid_cfg)
@@ -134,7 +177,7 @@ def export_results(exp: Experiment, exp_dir: str | Path, dest: str | Path) -> di
     for cfg, rname in zip(exp.trials, exp.result_names()):
         src, dst = exp_dir / trial_name(cfg), dest / cfg.env / rname
         summary = src / "summary.json"
-        if not summary.is_file() or json.loads(summary.read_text()).get("stopped"):
+        if not trial_finished(src):
             out["unfinished"].append(trial_name(cfg))
             continue
         ran = validate(from_dict(RunConfig, load_yaml(src / "config.yaml")))
@@ -307,6 +350,9 @@ def run_experiment(args: argparse.Namespace, exp: Experiment, storage: Path):
     print(f"experiment {exp.name}: {len(results)} trials, {len(errors)} errored; results in {exp_dir}")
     for name, t, ret in sorted(rows):
         print(f"  {name:48s} t={t} test/return_mean={ret}")
+    hint = resume_hint(args, exp, exp_dir)
+    if hint:  # Ray prints its own ``Tuner.restore(...)`` hint above; this is the CLI's
+        print(hint, flush=True)
     return results
 
 
@@ -337,7 +383,10 @@ def main(argv: list[str] | None = None) -> int:
 
     results = run_experiment(args, exp, storage)
     ray.shutdown()
-    return 1 if any(r.error for r in results) else 0
+    if any(r.error for r in results):
+        return 1
+    # Stopped (Ctrl-C) before every trial finished: 130, as ``python -m terl_ray.run`` does.
+    return 130 if unfinished_trials(exp, storage / exp.name) else 0
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -110,14 +111,20 @@ def test_interrupted_grid_resumes_without_starting_over(tmp_path):
         else:
             pytest.fail("no checkpoint appeared in time")
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=180)
+        out, _ = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
     unfinished = [d for d in _trial_dirs(exp_dir)
                   if not (d / "summary.json").exists() and list(d.glob("checkpoint_0*"))]
     assert unfinished, "every trial had already finished: nothing to resume"
-    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=900, env=env)
+    # Stopped: exit 130 and the CLI's own resume command, which is what the test runs next.
+    assert proc.returncode == 130, out[-3000:]
+    hints = [line for line in out.splitlines() if "trials not finished; continue with: " in line]
+    assert hints, out[-3000:]
+    resume = shlex.split(hints[-1].split("continue with: ", 1)[1])
+    assert resume == ["python", "-m", "terl_ray.tune", str(cfg), "--storage", str(tmp_path), "--resume"]
+    r = subprocess.run([sys.executable, *resume[1:]], capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     for d in _trial_dirs(exp_dir):
         summary = json.loads((d / "summary.json").read_text())

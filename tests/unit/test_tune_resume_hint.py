@@ -1,0 +1,85 @@
+"""The tune CLI after a stop: which trials count as unfinished, the command it prints to
+continue, and its exit status (130 when stopped, as ``python -m terl_ray.run``)."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import pytest
+
+from terl_ray.service import tune as tune_cli
+
+ROOT = Path(__file__).resolve().parents[2]
+SMOKE = str(ROOT / "tune_configs" / "smoke.yaml")
+
+
+def _write_summary(trial_dir: Path, **fields) -> None:
+    trial_dir.mkdir(parents=True, exist_ok=True)
+    (trial_dir / "summary.json").write_text(json.dumps({"total_steps": 2000, **fields}))
+
+
+def test_unfinished_trials_reads_each_trial_folder(tmp_path):
+    args, exp, storage = tune_cli.prepare([SMOKE, "--storage", str(tmp_path), "--dry-run"])
+    names = exp.trial_names()
+    assert len(names) == 2
+    exp_dir = storage / exp.name
+    assert tune_cli.unfinished_trials(exp, exp_dir) == names  # nothing ran yet
+    _write_summary(exp_dir / names[0])
+    assert tune_cli.unfinished_trials(exp, exp_dir) == [names[1]]
+    _write_summary(exp_dir / names[1], stopped="non-finite loss")  # stopped on an error
+    assert tune_cli.unfinished_trials(exp, exp_dir) == [names[1]]
+    (exp_dir / names[1] / "summary.json").write_text("{not json")  # cut off mid-write
+    assert tune_cli.unfinished_trials(exp, exp_dir) == [names[1]]
+    _write_summary(exp_dir / names[1])
+    assert tune_cli.unfinished_trials(exp, exp_dir) == []
+
+
+@pytest.mark.parametrize("extra", [[], ["--smoke"], ["--storage", "my runs/tune", "--num-cpus", "8"],
+                                   ["--address", "auto"]])
+def test_resume_command_parses_back_to_the_same_experiment(extra):
+    args = tune_cli.build_parser().parse_args([SMOKE, *extra])
+    cmd = shlex.split(tune_cli.resume_command(args))
+    assert cmd[:3] == ["python", "-m", "terl_ray.tune"]
+    again = tune_cli.build_parser().parse_args(cmd[3:])
+    assert again.resume and not args.resume
+    for k in ("config", "smoke", "storage", "address", "num_cpus"):
+        assert getattr(again, k) == getattr(args, k), k
+    assert "--export" not in cmd and "--dry-run" not in cmd
+
+
+def test_resume_hint_names_the_unfinished_count_and_the_command(tmp_path):
+    storage = tmp_path / "my storage"
+    args, exp, _ = tune_cli.prepare([SMOKE, "--storage", str(storage), "--dry-run"])
+    exp_dir = storage / exp.name
+    names = exp.trial_names()
+    hint = tune_cli.resume_hint(args, exp, exp_dir)
+    assert hint == (f"2 of 2 trials not finished; continue with: python -m terl_ray.tune {shlex.quote(SMOKE)} "
+                    f"--storage {shlex.quote(str(storage))} --resume")
+    _write_summary(exp_dir / names[1])
+    assert tune_cli.resume_hint(args, exp, exp_dir).startswith("1 of 2 trials not finished; continue with: ")
+    _write_summary(exp_dir / names[0])
+    assert tune_cli.resume_hint(args, exp, exp_dir) is None
+
+
+def test_main_exits_130_when_trials_are_left_and_0_when_all_finished(tmp_path, monkeypatch):
+    storage = tmp_path / "s"
+    exp_dir = storage / "smoke"
+    names = tune_cli.prepare([SMOKE, "--dry-run"])[1].trial_names()
+
+    def stopped_half_way(args, exp, storage_):  # one trial finished, the other stopped by Ctrl-C
+        _write_summary(exp_dir / names[0])
+        (exp_dir / names[1]).mkdir(parents=True)
+        return []
+
+    monkeypatch.setattr(tune_cli, "run_experiment", stopped_half_way)
+    assert tune_cli.main([SMOKE, "--storage", str(storage)]) == 130
+
+    def finished(args, exp, storage_):
+        assert args.resume
+        _write_summary(exp_dir / names[1])
+        return []
+
+    monkeypatch.setattr(tune_cli, "run_experiment", finished)
+    assert tune_cli.main([SMOKE, "--storage", str(storage), "--resume"]) == 0
