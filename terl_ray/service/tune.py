@@ -249,7 +249,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
         return args, exp, storage
     if args.resume and not exp_dir.is_dir():
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
-    if not args.resume and exp_dir.exists() and any(exp_dir.iterdir()):
+    if not args.resume and not args.dry_run and exp_dir.exists() and any(exp_dir.iterdir()):
         raise ConfigError(f"experiment folder {exp_dir} already exists: pass --resume to continue it, "
                           "or --storage elsewhere")
     return args, exp, storage

@@ -83,3 +83,16 @@ def test_main_exits_130_when_trials_are_left_and_0_when_all_finished(tmp_path, m
 
     monkeypatch.setattr(tune_cli, "run_experiment", finished)
     assert tune_cli.main([SMOKE, "--storage", str(storage), "--resume"]) == 0
+
+
+def test_dry_run_lists_an_experiment_that_already_ran(tmp_path, capsys):
+    storage = tmp_path / "s"
+    exp_dir = storage / "smoke"
+    exp_dir.mkdir(parents=True)
+    (exp_dir / "experiment_state.json").write_text("{}")
+    assert tune_cli.main([SMOKE, "--storage", str(storage)]) == 2  # a real start would overwrite it
+    assert "already exists: pass --resume" in capsys.readouterr().err
+    assert tune_cli.main([SMOKE, "--storage", str(storage), "--dry-run"]) == 0  # a dry run only reads
+    out = capsys.readouterr().out
+    assert "smoke: 2 trials" in out and out.count("total_steps=2000") == 2
+    assert sorted(p.name for p in exp_dir.iterdir()) == ["experiment_state.json"]
