@@ -32,6 +32,12 @@ def trial_bundles(run: dict, cpus_driver: float = 0.1) -> list[dict[str, float]]
     return [driver] + [dict(ind) for _ in range(population_size(cfg))]
 
 
+#: The run files a Tune checkpoint carries beside the checkpoint folder, restored where the
+#: trial folder lacks them: a trial restored on a fresh folder (Tune does that) keeps its log,
+#: its tests and the ``commit.txt`` lines of its earlier starts.
+CHECKPOINTED_RUN_FILES = ("events.jsonl", "config.yaml", "tests.csv", "commit.txt")
+
+
 @contextmanager
 def _tune_checkpoint(run_dir: Path, step_dir: Path):
     """A Tune checkpoint holding our checkpoint folder and the files up to it, in a
@@ -52,7 +58,7 @@ def _tune_checkpoint(run_dir: Path, step_dir: Path):
         except OSError:
             shutil.rmtree(dst, ignore_errors=True)
             shutil.copytree(step_dir, dst)
-        for name in ("events.jsonl", "config.yaml", "tests.csv"):
+        for name in CHECKPOINTED_RUN_FILES:
             if (run_dir / name).exists():
                 shutil.copy2(run_dir / name, tmp / name)
         yield tune.Checkpoint.from_directory(str(tmp))
@@ -76,7 +82,7 @@ def restore_trial(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
         dst = run_dir / "checkpoints" / step.name
         if not dst.exists():
             shutil.copytree(step, dst)
-        for name in ("events.jsonl", "config.yaml", "tests.csv"):
+        for name in CHECKPOINTED_RUN_FILES:
             if not (run_dir / name).exists() and (src / name).exists():
                 shutil.copy2(src / name, run_dir / name)
     # The newest checkpoint of the trial folder that matches its manifest (a damaged one is

@@ -137,6 +137,9 @@ def test_interrupted_grid_resumes_without_starting_over(tmp_path):
         resumed = [e for e in events if e["kind"] == "resumed"]
         assert resumed and resumed[0]["t"] > 0, f"{d.name} started over from zero"
         assert [e["t"] for e in events if e["kind"] == "iteration"][0] == 0
+        # commit.txt keeps the first start's line (the Tune checkpoint carries it).
+        lines = (d / "commit.txt").read_text().splitlines()
+        assert [line.split()[0] for line in lines[1:]] == ["started", "started", "finished"], lines
 
 
 @pytest.mark.slow
