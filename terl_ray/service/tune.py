@@ -258,7 +258,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
 def rllib_trainable(config: dict) -> None:
     """The Tune function trainable of a ppo/sac trial (the RLlib driver, :func:`terl_ray.baselines.rllib.run_rllib`, in a trial): ``config["run"]`` is a RunConfig dict.
 
-    Writes our run files into the trial folder, reports TERL's metric names
+    Writes our run files (and ``commit.txt``, as :func:`terl_trainable`) into the trial folder, reports TERL's metric names
     (``terl_ray.core.outputs.metrics_of_test``) at every test, and attaches a Tune checkpoint (our
     checkpoint folder, hard-linked) whenever the run wrote one; a restored trial resumes
     from the latest.
@@ -271,11 +271,13 @@ def rllib_trainable(config: dict) -> None:
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
     resume_from, kept = restore_trial(run_dir, STATE_FILE)
+    note_commit(run_dir, "started")
     # Trusted: a trial is restored only by resuming its Tune experiment, which reads Tune's
     # own pickled state from the same storage first (docs/fault-tolerance.md).
     if run_rllib(cfg, run_dir, resume_from=resume_from, kept_events=kept, on_events=trial_reporter(),
                  trust_checkpoint=True) is None:
         raise RuntimeError("the run was stopped before it finished")
+    note_commit(run_dir, "finished")
 
 
 def trial_trainable(config: dict) -> None:

@@ -245,6 +245,8 @@ def test_rllib_trainable_resumes_from_its_tune_checkpoint(ray_session, tmp_path,
     tests = assert_shared_format(trial_dir, "ppo", "Pendulum-v1", 2, 1000, 2)
     assert [e["t"] for e in tests] == [250, 500, 750, 1000]
     assert [e["kind"] for e in read_events(trial_dir / "events.jsonl")].count("resumed") == 1
+    lines = (trial_dir / "commit.txt").read_text().splitlines()  # the commit, then each start and the finish
+    assert [line.split()[0] for line in lines[1:]] == ["started", "started", "finished"], lines
 
 
 def test_cli_refuses_bad_input_before_ray(tmp_path, capsys):
