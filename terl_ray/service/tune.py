@@ -21,6 +21,12 @@ tree that started it, then one line per start and the finish.
 ``DIR/<env>/<variant>-s<seed>/`` (``config.yaml``, ``tests.csv``, ``summary.json``, the
 event log gzipped as ``events.jsonl.gz``, ``learning_curve.png``, ``commit.txt``), the
 layout of the studies' ``results/`` folders (:func:`export_results`).
+
+``--skip-exported DIR`` starts the grid without the trials whose results are already in
+``DIR`` (a finished run of the same config at ``DIR/<env>/<variant>-s<seed>/``), so a grid
+whose experiment folder is gone (a new machine) runs only what is left; the skipped trials
+are recorded in the experiment folder (``skipped_trials.json``) and stay out of
+``--resume``, ``--export`` and the count of unfinished trials (:func:`exported_trials`).
 """
 
 from __future__ import annotations
@@ -157,6 +163,76 @@ def _same_run(trial_cfg: RunConfig, grid_cfg: RunConfig) -> bool:
     return a == b
 
 
+def _ran_the_grid_config(folder: Path, cfg: RunConfig) -> bool:
+    """``folder/config.yaml`` (a trial's or an exported result's) is the grid's ``cfg``."""
+    from terl_ray.core.config import load_yaml
+
+    return _same_run(validate(from_dict(RunConfig, load_yaml(folder / "config.yaml"))), cfg)
+
+
+#: In an experiment folder started with ``--skip-exported``: the trials it left out.
+SKIPPED_FILE = "skipped_trials.json"
+
+
+def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
+    """The grid's trials whose results are already in ``dest`` (``--skip-exported``):
+    ``(trial name, "<env>/<variant>-s<seed>")`` for each ``dest/<env>/<variant>-s<seed>/``
+    holding a finished run of the trial's config.
+
+    Raises ConfigError, before anything runs, when ``dest`` is not a folder, or a result
+    folder there holds a run that stopped before its end or a run of another config (the
+    grid file changed since): skipping it would leave a hole, running it would meet a
+    conflict at ``--export``.
+    """
+    dest = Path(dest)
+    if not dest.is_dir():
+        raise ConfigError(f"--skip-exported: no folder {dest}: pass the folder that --export wrote to")
+    found = []
+    for cfg, rname in zip(exp.trials, exp.result_names()):
+        dst = dest / cfg.env / rname
+        if not (dst / "summary.json").is_file():
+            continue
+        if not trial_finished(dst):
+            raise ConfigError(f"--skip-exported: {dst} holds a run that stopped before its end: "
+                              "move it away to run that trial again")
+        if not _ran_the_grid_config(dst, cfg):
+            raise ConfigError(f"--skip-exported: {dst}/config.yaml is not the grid's config for {trial_name(cfg)}: "
+                              "the grid file changed since it ran (restore the file, or use another results folder)")
+        found.append((trial_name(cfg), f"{cfg.env}/{rname}"))
+    return found
+
+
+def drop_trials(exp: Experiment, names: set[str]) -> None:
+    """Remove the trials named in ``names`` from ``exp`` (its trials and their variants)."""
+    variants = exp.variants or [None] * len(exp.trials)
+    kept = [(c, v) for c, v in zip(exp.trials, variants) if trial_name(c) not in names]
+    exp.trials = [c for c, _ in kept]
+    if exp.variants:
+        exp.variants = [v for _, v in kept]
+
+
+def recorded_skips(exp_dir: str | Path) -> list[tuple[str, str]]:
+    """The trials an experiment started with ``--skip-exported`` left out (none for one
+    started without it)."""
+    path = Path(exp_dir) / SKIPPED_FILE
+    if not path.is_file():
+        return []
+    try:
+        data = json.loads(path.read_text())
+        return [(d["trial"], d["result"]) for d in data["skipped"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{path} is unreadable ({exc}): it lists the trials this experiment skipped; "
+                          "restore it or start the grid afresh elsewhere") from exc
+
+
+def record_skips(exp_dir: Path, skipped: list[tuple[str, str]], dest: str | Path) -> None:
+    exp_dir.mkdir(parents=True, exist_ok=True)
+    data = {"from": str(dest), "skipped": [{"trial": t, "result": r} for t, r in skipped]}
+    tmp = exp_dir / f".{SKIPPED_FILE}.tmp"
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    os.replace(tmp, exp_dir / SKIPPED_FILE)
+
+
 def export_results(exp: Experiment, exp_dir: str | Path, dest: str | Path) -> dict[str, list[str]]:
     """Copy every finished trial of ``exp`` (run under ``exp_dir``) to
     ``dest/<env>/<variant>-s<seed>/``: config.yaml, tests.csv, summary.json, the event log
@@ -168,8 +244,6 @@ def export_results(exp: Experiment, exp_dir: str | Path, dest: str | Path) -> di
     folder already holds a different run. Returns the trials by what happened to them:
     ``exported``, ``unchanged`` (already there, identical), ``unfinished`` (no result yet).
     """
-    from terl_ray.core.config import load_yaml
-
     exp_dir, dest = Path(exp_dir), Path(dest)
     if not exp_dir.is_dir():
         raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
@@ -180,8 +254,7 @@ def export_results(exp: Experiment, exp_dir: str | Path, dest: str | Path) -> di
         if not trial_finished(src):
             out["unfinished"].append(trial_name(cfg))
             continue
-        ran = validate(from_dict(RunConfig, load_yaml(src / "config.yaml")))
-        if not _same_run(ran, cfg):
+        if not _ran_the_grid_config(src, cfg):
             raise ConfigError(f"--export: {src}/config.yaml is not the grid's config for {trial_name(cfg)}: "
                               "the grid file changed since the experiment ran")
         if (dst / "summary.json").is_file():
@@ -222,6 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="validate and list the trials, run nothing")
     p.add_argument("--export", metavar="DIR", default=None,
                    help="run nothing: copy the finished trials' result files to DIR/<env>/<variant>-s<seed>/")
+    p.add_argument("--skip-exported", metavar="DIR", default=None,
+                   help="start without the trials whose results are already in DIR (what --export wrote there)")
     return p
 
 
@@ -241,6 +316,15 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
     exp.trials = trials
     storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).resolve()
     exp_dir = storage / exp.name
+    args.skipped = []
+    if args.skip_exported is not None:
+        if args.resume or args.export is not None:
+            raise ConfigError("--skip-exported chooses the trials of a new experiment: drop --resume/--export "
+                              "(a resumed experiment keeps the trials it skipped out)")
+        args.skipped = exported_trials(exp, args.skip_exported)
+    elif exp_dir.is_dir():  # an experiment that started with --skip-exported: its trials are the rest
+        args.skipped = recorded_skips(exp_dir)
+    drop_trials(exp, {t for t, _ in args.skipped})
     if args.export is not None:
         if args.resume or args.dry_run:
             raise ConfigError("--export runs nothing: drop --resume/--dry-run")
@@ -368,6 +452,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{exp.name}: {len(exp.trials)} trials -> {storage / exp.name}")
         for c, r in zip(exp.trials, exp.result_names()):
             print(f"  {trial_name(c)}  total_steps={c.total_steps}  exports to {c.env}/{r}")
+        for t, r in args.skipped:
+            print(f"  skipped: {t} (its results are in {r})")
         return 0
     if args.export is not None:
         try:
@@ -381,6 +467,12 @@ def main(argv: list[str] | None = None) -> int:
             for name in done[k]:
                 print(f"  {k}: {name}")
         return 0
+    if args.skip_exported is not None:
+        print(f"{exp.name}: {len(args.skipped)} trials already in {args.skip_exported}, skipped; "
+              f"{len(exp.trials)} to run", flush=True)
+        if not exp.trials:
+            return 0
+        record_skips(storage / exp.name, args.skipped, args.skip_exported)
     import ray
 
     results = run_experiment(args, exp, storage)

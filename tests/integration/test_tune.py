@@ -183,3 +183,18 @@ def test_variants_grid_runs_exports_and_replays(ray_session, tmp_path):
         assert s["t"] >= 1200 and (s["stage2_t"] == 0) == (ratio == 0.0)
         commit = (out / "commit.txt").read_text().splitlines()
         assert commit[1].startswith("started ") and commit[-1].startswith("finished ")
+    # A new machine (the experiment folder gone), one result lost: --skip-exported runs just
+    # that trial through Tune, and the experiment's exit status and --export count only it.
+    import shutil
+
+    from terl_ray.service.tune import SKIPPED_FILE
+
+    shutil.rmtree(dest / "Pendulum-v1" / "own-best-s0")
+    storage2 = tmp_path / "storage2"
+    assert main([str(grid), "--storage", str(storage2), "--skip-exported", str(dest)]) == 0
+    assert [d.name for d in _trial_dirs(storage2 / "tiny_variants")] == ["terl-own-Pendulum-v1-s0"]
+    assert json.loads((storage2 / "tiny_variants" / SKIPPED_FILE).read_text())["skipped"] == [
+        {"trial": "terl-r0-Pendulum-v1-s0", "result": "Pendulum-v1/exploitation-only-s0"}]
+    assert main([str(grid), "--storage", str(storage2), "--resume"]) == 0  # nothing left: Tune finds all done
+    assert main([str(grid), "--storage", str(storage2), "--export", str(dest)]) == 0
+    assert (dest / "Pendulum-v1" / "own-best-s0" / "summary.json").is_file()

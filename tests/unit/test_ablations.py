@@ -399,6 +399,105 @@ def test_export_writes_the_study_layout_and_refuses_conflicts(tmp_path):
     assert main([str(grid), "--storage", str(tmp_path / "storage"), "--export", str(dest), "--resume"]) == 2
 
 
+def _export_one(tmp_path, grid_text=TINY_GRID):
+    """The tiny grid with its exploitation-only trial finished and exported to results/."""
+    from terl_ray.service.experiment import load_experiment
+    from terl_ray.service.tune import export_results
+
+    grid = tmp_path / "tiny.yaml"
+    grid.write_text(grid_text)
+    exp = load_experiment(grid)
+    old = tmp_path / "old-machine" / exp.name
+    _fake_trial(old / "terl-r0-Pendulum-v1-s0", exp.trials[0])
+    dest = tmp_path / "results"
+    assert export_results(exp, old, dest)["exported"] == ["Pendulum-v1/exploitation-only-s0"]
+    return grid, dest
+
+
+def test_exported_trials_finds_finished_runs_of_the_grid_config_and_refuses_others(tmp_path):
+    import json
+
+    from terl_ray.service.experiment import load_experiment
+    from terl_ray.service.tune import exported_trials
+
+    grid, dest = _export_one(tmp_path)
+    exp = load_experiment(grid)
+    assert exported_trials(exp, dest) == [("terl-r0-Pendulum-v1-s0", "Pendulum-v1/exploitation-only-s0")]
+    assert exported_trials(exp, tmp_path / "old-machine") == []  # a Tune folder is not a results folder
+    with pytest.raises(ConfigError, match="no folder .*nowhere: pass the folder that --export wrote to"):
+        exported_trials(exp, tmp_path / "nowhere")
+    # The grid file changed since the run: skipping would leave the new trial unrun.
+    grid.write_text(TINY_GRID.replace("total_steps: 800", "total_steps: 900"))
+    with pytest.raises(ConfigError, match="exploitation-only-s0/config.yaml is not the grid's config"):
+        exported_trials(load_experiment(grid), dest)
+    # A result folder holding a stopped run is not a result to skip.
+    summary = dest / "Pendulum-v1" / "exploitation-only-s0" / "summary.json"
+    summary.write_text(json.dumps({"stopped": "non-finite loss"}))
+    with pytest.raises(ConfigError, match="stopped before its end"):
+        exported_trials(exp, dest)
+
+
+def test_skip_exported_runs_the_rest_and_the_experiment_remembers_it(tmp_path, monkeypatch, capsys):
+    from terl_ray.service import tune as tune_cli
+    from terl_ray.service.experiment import load_experiment, trial_name
+
+    grid, dest = _export_one(tmp_path)
+    storage = tmp_path / "storage"
+    exp_dir = storage / "tiny_ablation"
+    seen = []
+
+    def stopped(args, exp, storage_):  # Tune ran nothing yet (a Ctrl-C at once)
+        seen.append([trial_name(c) for c in exp.trials])
+        assert exp.result_names() == ["own-best-s0"]  # the variants are dropped with their trials
+        return []
+
+    monkeypatch.setattr(tune_cli, "run_experiment", stopped)
+    # A dry run lists the trial it would skip, and writes nothing.
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "tiny_ablation: 1 trials" in out and "terl-own-Pendulum-v1-s0" in out
+    assert "skipped: terl-r0-Pendulum-v1-s0 (its results are in Pendulum-v1/exploitation-only-s0)" in out
+    assert not storage.exists()
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest)]) == 130
+    assert seen == [["terl-own-Pendulum-v1-s0"]]
+    assert "1 trials already in" in capsys.readouterr().out
+    assert (exp_dir / tune_cli.SKIPPED_FILE).is_file()
+    # --resume (without the flag) keeps the skipped trial out: of what is left, nothing finished.
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 130
+    assert seen[-1] == ["terl-own-Pendulum-v1-s0"]
+    args, exp, _ = tune_cli.prepare([str(grid), "--storage", str(storage), "--resume"])
+    assert tune_cli.resume_hint(args, exp, exp_dir).startswith("1 of 1 trials not finished")
+    # The rest finishes: exit 0, and --export copies it without counting the skipped one.
+    _fake_trial(exp_dir / "terl-own-Pendulum-v1-s0", load_experiment(grid).trials[1])
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 0
+    _, exp, _ = tune_cli.prepare([str(grid), "--storage", str(storage), "--export", str(dest)])
+    done = tune_cli.export_results(exp, exp_dir, dest)
+    assert done == {"exported": ["Pendulum-v1/own-best-s0"], "unchanged": [], "unfinished": []}
+    # Now everything is exported: a fresh start elsewhere has nothing to run and starts nothing.
+    calls = len(seen)
+    assert tune_cli.main([str(grid), "--storage", str(tmp_path / "s2"), "--skip-exported", str(dest)]) == 0
+    assert len(seen) == calls and not (tmp_path / "s2").exists()
+    assert "2 trials already in" in capsys.readouterr().out
+
+
+def test_skip_exported_bad_uses_fail_with_one_line(tmp_path, capsys):
+    from terl_ray.service import tune as tune_cli
+
+    grid, dest = _export_one(tmp_path)
+    storage = tmp_path / "storage"
+    for extra in (["--resume"], ["--export", str(dest)]):
+        (storage / "tiny_ablation").mkdir(parents=True, exist_ok=True)
+        assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest), *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: --skip-exported chooses the trials of a new experiment") and err.count("\n") == 1
+    # An experiment whose skip record is damaged says so instead of counting the skipped trial as lost.
+    from terl_ray.service.tune import SKIPPED_FILE
+
+    (storage / "tiny_ablation" / SKIPPED_FILE).write_text("{not json")
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 2
+    assert f"{SKIPPED_FILE} is unreadable" in capsys.readouterr().err
+
+
 def test_bad_variants_fail_before_any_trial(tmp_path):
     from terl_ray.service.experiment import load_experiment
 
