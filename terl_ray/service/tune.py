@@ -179,10 +179,11 @@ def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
     ``(trial name, "<env>/<variant>-s<seed>")`` for each ``dest/<env>/<variant>-s<seed>/``
     holding a finished run of the trial's config.
 
-    Raises ConfigError, before anything runs, when ``dest`` is not a folder, or a result
-    folder there holds a run that stopped before its end or a run of another config (the
-    grid file changed since): skipping it would leave a hole, running it would meet a
-    conflict at ``--export``.
+    Raises ConfigError, before anything runs, when ``dest`` is not a folder or holds no
+    result of the grid (a wrong folder would rerun the whole grid), or a result folder there
+    holds a run that stopped before its end, an unreadable file, or a run of another config
+    (the grid file, or ``--smoke``, changed it): skipping it would leave a hole, running it
+    would meet a conflict at ``--export``.
     """
     dest = Path(dest)
     if not dest.is_dir():
@@ -192,13 +193,27 @@ def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
         dst = dest / cfg.env / rname
         if not (dst / "summary.json").is_file():
             continue
-        if not trial_finished(dst):
+        try:
+            stopped = json.loads((dst / "summary.json").read_text()).get("stopped")
+        except (OSError, ValueError, AttributeError):
+            raise ConfigError(f"--skip-exported: {dst}/summary.json is unreadable: restore it, "
+                              "or move the folder away to run that trial again") from None
+        if stopped:
             raise ConfigError(f"--skip-exported: {dst} holds a run that stopped before its end: "
                               "move it away to run that trial again")
-        if not _ran_the_grid_config(dst, cfg):
+        try:
+            same = _ran_the_grid_config(dst, cfg)
+        except ConfigError as exc:
+            raise ConfigError(f"--skip-exported: {dst}: {exc}") from None
+        if not same:
             raise ConfigError(f"--skip-exported: {dst}/config.yaml is not the grid's config for {trial_name(cfg)}: "
-                              "the grid file changed since it ran (restore the file, or use another results folder)")
+                              "the grid file (or --smoke) changed it since that run (restore the file, "
+                              "or use another results folder)")
         found.append((trial_name(cfg), f"{cfg.env}/{rname}"))
+    if not found:
+        raise ConfigError(f"--skip-exported: {dest} holds no result of this grid (expected "
+                          f"{dest}/<env>/<variant>-s<seed>/summary.json): check the folder, "
+                          "or run without --skip-exported to start every trial")
     return found
 
 
@@ -223,6 +238,13 @@ def recorded_skips(exp_dir: str | Path) -> list[tuple[str, str]]:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"{path} is unreadable ({exc}): it lists the trials this experiment skipped; "
                           "restore it or start the grid afresh elsewhere") from exc
+
+
+def tune_started(exp_dir: str | Path) -> bool:
+    """The experiment folder holds more than a skip record: Tune started in it (a start
+    that failed before Ray or Tune ran leaves only :data:`SKIPPED_FILE`)."""
+    exp_dir = Path(exp_dir)
+    return exp_dir.is_dir() and any(p.name != SKIPPED_FILE for p in exp_dir.iterdir())
 
 
 def record_skips(exp_dir: Path, skipped: list[tuple[str, str]], dest: str | Path) -> None:
@@ -316,14 +338,18 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
     exp.trials = trials
     storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).resolve()
     exp_dir = storage / exp.name
+    started = tune_started(exp_dir)
     args.skipped = []
     if args.skip_exported is not None:
         if args.resume or args.export is not None:
             raise ConfigError("--skip-exported chooses the trials of a new experiment: drop --resume/--export "
                               "(a resumed experiment keeps the trials it skipped out)")
+        if started:
+            raise ConfigError(f"experiment folder {exp_dir} already exists: --skip-exported starts a new one; "
+                              "pass --resume to continue it (it keeps out what it skipped), or --storage elsewhere")
         args.skipped = exported_trials(exp, args.skip_exported)
-    elif exp_dir.is_dir():  # an experiment that started with --skip-exported: its trials are the rest
-        args.skipped = recorded_skips(exp_dir)
+    elif started and (args.resume or args.export is not None or args.dry_run):
+        args.skipped = recorded_skips(exp_dir)  # an experiment started with --skip-exported: the rest
     drop_trials(exp, {t for t, _ in args.skipped})
     if args.export is not None:
         if args.resume or args.dry_run:
@@ -331,9 +357,9 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
         if not exp_dir.is_dir():
             raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
         return args, exp, storage
-    if args.resume and not exp_dir.is_dir():
+    if args.resume and not started:
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
-    if not args.resume and not args.dry_run and exp_dir.exists() and any(exp_dir.iterdir()):
+    if not args.resume and not args.dry_run and started:
         raise ConfigError(f"experiment folder {exp_dir} already exists: pass --resume to continue it, "
                           "or --storage elsewhere")
     return args, exp, storage
@@ -461,8 +487,9 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        skipped = f", {len(args.skipped)} skipped (exported before it started)" if args.skipped else ""
         print(f"{exp.name}: {len(done['exported'])} exported, {len(done['unchanged'])} already there, "
-              f"{len(done['unfinished'])} not finished -> {args.export}")
+              f"{len(done['unfinished'])} not finished{skipped} -> {args.export}")
         for k in ("exported", "unfinished"):
             for name in done[k]:
                 print(f"  {k}: {name}")
@@ -473,6 +500,8 @@ def main(argv: list[str] | None = None) -> int:
         if not exp.trials:
             return 0
         record_skips(storage / exp.name, args.skipped, args.skip_exported)
+    elif not args.resume:  # a fresh start: a record left by a start that failed early is stale
+        (storage / exp.name / SKIPPED_FILE).unlink(missing_ok=True)
     import ray
 
     results = run_experiment(args, exp, storage)

@@ -423,21 +423,51 @@ def test_exported_trials_finds_finished_runs_of_the_grid_config_and_refuses_othe
     grid, dest = _export_one(tmp_path)
     exp = load_experiment(grid)
     assert exported_trials(exp, dest) == [("terl-r0-Pendulum-v1-s0", "Pendulum-v1/exploitation-only-s0")]
-    assert exported_trials(exp, tmp_path / "old-machine") == []  # a Tune folder is not a results folder
+    # A wrong folder (here Tune's, not the results) would rerun the whole grid: refused.
+    with pytest.raises(ConfigError, match="old-machine holds no result of this grid"):
+        exported_trials(exp, tmp_path / "old-machine")
     with pytest.raises(ConfigError, match="no folder .*nowhere: pass the folder that --export wrote to"):
         exported_trials(exp, tmp_path / "nowhere")
+    # A config the current code cannot read names the folder it is in.
+    result = dest / "Pendulum-v1" / "exploitation-only-s0"
+    good = (result / "config.yaml").read_text()
+    (result / "config.yaml").write_text(good + "no_such_field: 1\n")
+    with pytest.raises(ConfigError, match="exploitation-only-s0: .*no_such_field"):
+        exported_trials(exp, dest)
+    (result / "config.yaml").write_text(good)
     # The grid file changed since the run: skipping would leave the new trial unrun.
     grid.write_text(TINY_GRID.replace("total_steps: 800", "total_steps: 900"))
     with pytest.raises(ConfigError, match="exploitation-only-s0/config.yaml is not the grid's config"):
         exported_trials(load_experiment(grid), dest)
     # A result folder holding a stopped run is not a result to skip.
-    summary = dest / "Pendulum-v1" / "exploitation-only-s0" / "summary.json"
+    summary = result / "summary.json"
     summary.write_text(json.dumps({"stopped": "non-finite loss"}))
     with pytest.raises(ConfigError, match="stopped before its end"):
         exported_trials(exp, dest)
+    summary.write_text("{cut off")
+    with pytest.raises(ConfigError, match="summary.json is unreadable"):
+        exported_trials(exp, dest)
+
+
+def test_skip_exported_on_a_grid_without_variants(tmp_path, capsys):
+    from terl_ray.service import tune as tune_cli
+    from terl_ray.service.tune import export_results
+
+    smoke = str(ROOT / "tune_configs" / "smoke.yaml")
+    _, exp, _ = tune_cli.prepare([smoke, "--dry-run"])
+    first, second = exp.trial_names()
+    old = tmp_path / "old" / exp.name
+    _fake_trial(old / first, exp.trials[0])
+    dest = tmp_path / "results"
+    assert len(export_results(exp, old, dest)["exported"]) == 1
+    assert tune_cli.main([smoke, "--storage", str(tmp_path / "s"), "--skip-exported", str(dest), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "smoke: 1 trials" in out and f"  {second}  total_steps" in out and f"skipped: {first} " in out
 
 
 def test_skip_exported_runs_the_rest_and_the_experiment_remembers_it(tmp_path, monkeypatch, capsys):
+    import json
+
     from terl_ray.service import tune as tune_cli
     from terl_ray.service.experiment import load_experiment, trial_name
 
@@ -461,7 +491,13 @@ def test_skip_exported_runs_the_rest_and_the_experiment_remembers_it(tmp_path, m
     assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest)]) == 130
     assert seen == [["terl-own-Pendulum-v1-s0"]]
     assert "1 trials already in" in capsys.readouterr().out
-    assert (exp_dir / tune_cli.SKIPPED_FILE).is_file()
+    record = json.loads((exp_dir / tune_cli.SKIPPED_FILE).read_text())
+    assert record == {"from": str(dest), "skipped": [{"trial": "terl-r0-Pendulum-v1-s0",
+                                                      "result": "Pendulum-v1/exploitation-only-s0"}]}
+    (exp_dir / "experiment_state.json").write_text("{}")  # what Tune leaves once it has started
+    # A second --skip-exported start into the same experiment is refused (it would overwrite it).
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest)]) == 2
+    assert "already exists: --skip-exported starts a new one; pass --resume" in capsys.readouterr().err
     # --resume (without the flag) keeps the skipped trial out: of what is left, nothing finished.
     assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 130
     assert seen[-1] == ["terl-own-Pendulum-v1-s0"]
@@ -473,6 +509,9 @@ def test_skip_exported_runs_the_rest_and_the_experiment_remembers_it(tmp_path, m
     _, exp, _ = tune_cli.prepare([str(grid), "--storage", str(storage), "--export", str(dest)])
     done = tune_cli.export_results(exp, exp_dir, dest)
     assert done == {"exported": ["Pendulum-v1/own-best-s0"], "unchanged": [], "unfinished": []}
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--export", str(dest)]) == 0
+    assert "0 exported, 1 already there, 0 not finished, 1 skipped (exported before it started)" in (
+        capsys.readouterr().out)
     # Now everything is exported: a fresh start elsewhere has nothing to run and starts nothing.
     calls = len(seen)
     assert tune_cli.main([str(grid), "--storage", str(tmp_path / "s2"), "--skip-exported", str(dest)]) == 0
@@ -494,8 +533,36 @@ def test_skip_exported_bad_uses_fail_with_one_line(tmp_path, capsys):
     from terl_ray.service.tune import SKIPPED_FILE
 
     (storage / "tiny_ablation" / SKIPPED_FILE).write_text("{not json")
+    (storage / "tiny_ablation" / "experiment_state.json").write_text("{}")
     assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 2
     assert f"{SKIPPED_FILE} is unreadable" in capsys.readouterr().err
+
+
+def test_a_start_that_failed_before_tune_leaves_nothing_in_the_way(tmp_path, monkeypatch, capsys):
+    """The skip record is written before Ray starts; if Ray never starts, the folder holds
+    only the record: --resume says there is no experiment, and a new start goes ahead."""
+    from terl_ray.service import tune as tune_cli
+
+    grid, dest = _export_one(tmp_path)
+    storage = tmp_path / "storage"
+
+    def ray_fails(args, exp, storage_):
+        raise ConnectionError("could not reach the cluster")
+
+    monkeypatch.setattr(tune_cli, "run_experiment", ray_fails)
+    with pytest.raises(ConnectionError):
+        tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest)])
+    assert [p.name for p in (storage / "tiny_ablation").iterdir()] == [tune_cli.SKIPPED_FILE]
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--resume"]) == 2
+    assert "--resume: no experiment at" in capsys.readouterr().err
+    ran = []
+    monkeypatch.setattr(tune_cli, "run_experiment", lambda a, e, s: ran.append(e.trial_names()) or [])
+    assert tune_cli.main([str(grid), "--storage", str(storage), "--skip-exported", str(dest)]) == 130
+    assert ran == [["terl-own-Pendulum-v1-s0"]]
+    # A plain start there runs every trial and drops the stale record.
+    assert tune_cli.main([str(grid), "--storage", str(storage)]) == 130
+    assert ran[-1] == ["terl-r0-Pendulum-v1-s0", "terl-own-Pendulum-v1-s0"]
+    assert not (storage / "tiny_ablation" / tune_cli.SKIPPED_FILE).exists()
 
 
 def test_bad_variants_fail_before_any_trial(tmp_path):
