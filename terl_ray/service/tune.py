@@ -115,16 +115,21 @@ EXPORT_FILES = ("config.yaml", "tests.csv", "summary.json")
 EXPORT_OPTIONAL = ("learning_curve.png", "commit.txt")
 
 
+def read_summary(folder: Path) -> dict | None:
+    """``folder/summary.json`` (a trial's or an exported result's), or None where it is
+    missing or unreadable (cut off mid-write, not a JSON mapping)."""
+    try:
+        data = json.loads((Path(folder) / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def trial_finished(trial_dir: Path) -> bool:
     """The trial in ``trial_dir`` ran to its budget: its summary.json exists and does not
     say the run stopped (on an error, or a Ctrl-C before its end)."""
-    summary = Path(trial_dir) / "summary.json"
-    if not summary.is_file():
-        return False
-    try:
-        return not json.loads(summary.read_text()).get("stopped")
-    except (OSError, ValueError):
-        return False
+    summary = read_summary(trial_dir)
+    return summary is not None and not summary.get("stopped")
 
 
 def unfinished_trials(exp: Experiment, exp_dir: str | Path) -> list[str]:
@@ -193,12 +198,11 @@ def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
         dst = dest / cfg.env / rname
         if not (dst / "summary.json").is_file():
             continue
-        try:
-            stopped = json.loads((dst / "summary.json").read_text()).get("stopped")
-        except (OSError, ValueError, AttributeError):
+        summary = read_summary(dst)
+        if summary is None:
             raise ConfigError(f"--skip-exported: {dst}/summary.json is unreadable: restore it, "
-                              "or move the folder away to run that trial again") from None
-        if stopped:
+                              "or move the folder away to run that trial again")
+        if summary.get("stopped"):
             raise ConfigError(f"--skip-exported: {dst} holds a run that stopped before its end: "
                               "move it away to run that trial again")
         try:
