@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -246,7 +246,8 @@ def copy_rule_table(*paths: str | Path) -> pd.DataFrame:
 
 def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
     """:func:`run_diagnostics` of every TERL/TD3 run under ``paths`` (run or experiment
-    folders), one row per run, sorted by environment, algorithm and seed; empty (with
+    folders), one row per run, sorted by environment, algorithm, variant (the paper preset
+    first) and seed; empty (with
     :data:`COLUMNS`) when none has an event log."""
     rows = [d for d in (run_diagnostics(r) for r in _run_dirs(paths)) if d is not None]
     df = pd.DataFrame(rows, columns=COLUMNS)
@@ -264,7 +265,10 @@ def diagnostics_table(*paths: str | Path) -> pd.DataFrame:
         if r["algorithm"] == "terl" and (r["env"], r["total_steps"]) in td3.index
         and td3[(r["env"], r["total_steps"])] > 0 and pd.notna(r["updates_b"]) else None
         for _, r in df.iterrows()]
-    return df.sort_values(["env", "algorithm", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+    # The paper preset's runs of an algorithm first, then each ablation variant's, by seed.
+    df["_preset"] = df["variant"] != df["algorithm"]
+    return (df.sort_values(["env", "algorithm", "_preset", "variant", "seed", "run_dir"], kind="stable")
+            .drop(columns="_preset").reset_index(drop=True))
 
 
 def outcome_runs(diag: pd.DataFrame, scores: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
@@ -413,8 +417,15 @@ def _cell(v: Any, fmt: str = "{:,}") -> str:
     return fmt.format(v)
 
 
-def markdown(df: pd.DataFrame) -> str:
-    """The table as Markdown, the columns a reader checks first."""
+def _arm(variant: str) -> str:
+    """A run's arm for the table when no display names are given: TERL, TD3, or the TERL
+    variant's name (an ablation's run must not read as the paper preset's)."""
+    return {"terl": "TERL", "td3": "TD3"}.get(variant, f"TERL ({variant})")
+
+
+def markdown(df: pd.DataFrame, label: Callable[[str], str] = _arm) -> str:
+    """The table as Markdown, the columns a reader checks first; ``label`` names each
+    run's arm from its variant (the report passes its display names)."""
     if df.empty:
         return "_(no TERL or TD3 run with an event log)_\n"
     lines = ["| environment | arm | seed | stage 2 from t | PSO (stage 1 / 2) | copies into b (first t) | "
@@ -422,7 +433,7 @@ def markdown(df: pd.DataFrame) -> str:
              "b's share of stage-2 steps | b's updates / TD3's | stage-2 explorer episodes: best, mean |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for _, r in df.iterrows():
-        arm = "TERL" if r["algorithm"] == "terl" else "TD3"
+        arm = label(str(r["variant"]))
         copies = _cell(r["copies"]) + (f" ({_cell(r['first_copy_t'])})" if r["copies"] else "")
         expl = (f"{_cell(r['explorer_episodes_stage2'])}: {_cell(r['explorer_best_stage2'], '{:.1f}')}, "
                 f"{_cell(r['explorer_mean_stage2'], '{:.1f}')}") if r["explorer_episodes_stage2"] else "–"

@@ -1339,7 +1339,7 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                    "(its own episodes' steps over all stage-2 episodes' steps); and b's updates against a TD3 "
                    "run's on the same task (the mean over the TD3 runs found). TD3 is one individual: b never "
                    f"changes. CSV: [{files['diagnostics_csv']}]({files['diagnostics_csv']}).\n")
-        out.append(diagnostics_markdown(rep.diagnostics))
+        out.append(diagnostics_markdown(rep.diagnostics, label))
         if not rep.outcome.empty:
             out.append("### The event logs against the outcome\n")
             out.append("Does any of those counts go with how a TERL run ended? Spearman's rank correlation rho "

@@ -24,11 +24,11 @@ def _ev(t, ind, fit, B, b, stage=1, trained=None, updates=0, copied=False, steps
             "B": B, "b": b, "e": ind, "copied_to_best": copied, "trained": trained, "updates": updates}
 
 
-def _hand_run(path, algo="terl"):
+def _hand_run(path, algo="terl", ratio=0.25, seed=3):
     path.mkdir(parents=True)
     (path / "config.yaml").write_text(yaml.safe_dump(
-        {"algo": algo, "env": "Pendulum-v1", "seed": 3, "total_steps": 1000,
-         "terl": {"pop_size": 2, "ratio": 0.25}}))
+        {"algo": algo, "env": "Pendulum-v1", "seed": seed, "total_steps": 1000,
+         "terl": {"pop_size": 2, "ratio": ratio}}))
     (path / "tests.csv").write_text("t,stage,individual,return_mean\n500,2,1,-300.0\n")
     recs = [
         {"kind": "iteration", "t": 0, "stage": 1, "b": 0},
@@ -84,6 +84,19 @@ def test_gzipped_log_reads_the_same_and_other_folders_give_none(tmp_path):
     assert list(df.columns) == COLUMNS and len(df) == 1 and df.iloc[0]["copies"] == 1
     md = markdown(df)
     assert "| 300 | 1 / 2 | 1 (400) | 1, 1 (200) | -300.0 | 350 (100) | 410 | 20% | – | 2: -300.0, -325.0 |" in md
+
+
+def test_an_ablation_run_is_named_by_its_variant_and_listed_after_the_preset(tmp_path):
+    # An exploration-only run of seed 0 sorts by seed before the preset's seed 3 and, labelled
+    # by algorithm alone, read as "TERL" beside the paper preset's runs in the report.
+    _hand_run(tmp_path / "a-ablation", ratio=1.0, seed=0)
+    _hand_run(tmp_path / "b-preset", seed=3)
+    df = diagnostics_table(tmp_path)
+    assert list(df["variant"]) == ["terl", "exploration-only"]
+    rows = [line.split(" | ")[1:3] for line in markdown(df).splitlines() if line.startswith("| Pendulum-v1")]
+    assert rows == [["TERL", "3"], ["TERL (exploration-only)", "0"]]
+    named = markdown(df, label=lambda v: v.upper())
+    assert "| Pendulum-v1 | EXPLORATION-ONLY | 0 |" in named and "| Pendulum-v1 | TERL | 3 |" in named
 
 
 def test_b_updates_against_td3_are_the_mean_over_the_td3_runs_of_the_task(tmp_path):
