@@ -479,11 +479,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        print(f"{exp.name}: {len(exp.trials)} trials -> {storage / exp.name}")
-        for c, r in zip(exp.trials, exp.result_names()):
-            print(f"  {trial_name(c)}  total_steps={c.total_steps}  exports to {c.env}/{r}")
-        for t, r in args.skipped:
-            print(f"  skipped: {t} (its results are in {r})")
+        lines = [f"{exp.name}: {len(exp.trials)} trials -> {storage / exp.name}"]
+        lines += [f"  {trial_name(c)}  total_steps={c.total_steps}  exports to {c.env}/{r}"
+                  for c, r in zip(exp.trials, exp.result_names())]
+        lines += [f"  skipped: {t} (its results are in {r})" for t, r in args.skipped]
+        try:
+            print("\n".join(lines), flush=True)
+        except BrokenPipeError:  # `--dry-run | head`: the reader has what it wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
         return 0
     if args.export is not None:
         try:

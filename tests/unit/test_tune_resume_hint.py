@@ -96,3 +96,17 @@ def test_dry_run_lists_an_experiment_that_already_ran(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "smoke: 2 trials" in out and out.count("total_steps=2000") == 2
     assert sorted(p.name for p in exp_dir.iterdir()) == ["experiment_state.json"]
+
+
+def test_dry_run_into_a_closed_pipe_exits_quietly():
+    # `--dry-run | head -1`: the reader goes away before the listing is written; Python then
+    # raised BrokenPipeError with a traceback (and again at exit when flushing stdout).
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "terl_ray.tune", SMOKE, "--dry-run"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    proc.stdout.close()  # long before the CLI has imported Ray and read the grid
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
