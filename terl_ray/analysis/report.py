@@ -856,8 +856,31 @@ def figure_profiles(st: Statistics):
     return fig
 
 
+def _runs_per_cell(st: Statistics) -> list[int]:
+    """The distinct numbers of runs behind the per-task cells (final return), smallest first."""
+    t = st.iqm[(st.iqm["statistic"] == "final") & (st.iqm["task"] != stats.ALL_TASKS)]
+    return sorted({int(n) for n in t["n_runs"]})
+
+
+def _iqm_kept(n: int) -> int:
+    """How many of n scores the IQM averages (trim_mean(x, 0.25) drops floor(n/4) at each end)."""
+    return n - 2 * (n // 4)
+
+
+def _band_words(ns: Sequence[int]) -> str:
+    """The half-width of the Student-t band, at each number of seeds in ``ns``."""
+    from scipy.stats import t as student_t
+
+    return "; ".join(f"at {n} seeds ± {student_t.ppf(0.975, n - 1):.2f} s / √{n} ≈ "
+                     f"± {student_t.ppf(0.975, n - 1) / math.sqrt(n):.2f} s" for n in ns if n >= 2)
+
+
 def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str, Any]) -> str:
-    """The report's section on the statistics."""
+    """The report's section on the statistics. The remarks on what few runs can show are
+    made for the numbers of runs at hand (a 10-seed report must not read as a 3-seed one)."""
+    ns = _runs_per_cell(st)
+    few = bool(ns) and ns[0] <= 3
+    here = ", ".join(f"{n} runs give the middle {_iqm_kept(n)}" for n in ns) if set(ns) - {3} else ""
     from importlib import metadata
 
     try:
@@ -873,11 +896,14 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
     out.append("")
     out.append(f"IQM is the interquartile mean, rliable's `aggregate_iqm` = `scipy.stats.trim_mean(x, 0.25)` over "
                "all runs (and tasks): it drops floor(n/4) scores at each end (never a fraction of one), so with "
-               "3 runs of one task it is their plain mean and with 3 tasks x 3 runs the mean of the middle 5. "
+               "3 runs of one task it is their plain mean and with 3 tasks x 3 runs the mean of the middle 5"
+               + (f"; here a task's {here}" if here else "") + ". "
                "Intervals are 95% stratified-bootstrap CIs (runs resampled within each task; percentile "
                f"method; {st.reps:,} replications; numpy seeded with {st.seed} before each estimate, so the "
-               "report regenerates to the same digits). With 3 runs a per-task interval is wide and coarse: "
-               "its ends are scores of single runs or means of two. The aggregate (\"all tasks\") takes only "
+               "report regenerates to the same digits). "
+               + (f"With {ns[0]} runs a per-task interval is wide and coarse: its ends are scores of single "
+                  "runs or means of two. " if few else "")
+               + "The aggregate (\"all tasks\") takes only "
                "normalised tasks; P(TERL > X) is rank-based and needs no normalisation, so its aggregate "
                "averages every task where both ran. Cells marked † hold a run that ended short of its budget. "
                f"CSV: [{files['iqm_csv']}]({files['iqm_csv']}).\n")
@@ -888,7 +914,8 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
     out.append("P(TERL > X): the probability that a run of TERL scores above a run of X on the same task (per "
                "task the Mann-Whitney U over n_TERL x n_X, a tie counting 1/2; averaged over tasks for the "
                "aggregate), with its 95% stratified-bootstrap CI (the two sets of runs resampled "
-               "independently). 0.5 is no difference; with 3 runs per arm its CI almost always spans it. "
+               "independently). 0.5 is no difference"
+               + (f"; with {ns[0]} runs per arm its CI almost always spans it" if few else "") + ". "
                f"CSV: [{files['poi_csv']}]({files['poi_csv']}).\n")
     out.append(improvement_markdown(st))
     if not st.power.empty:
@@ -1284,11 +1311,14 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
         out.append(paper)
     if rep.stats is not None:
         out.append(statistics_markdown(rep.stats, files, rep.figures))
+    seeds = sorted({int(n) for n in counts["runs"] if n >= 2})
+    band = _band_words(seeds if len(seeds) <= 3 else [seeds[0], seeds[-1]]) or _band_words([3])
+    band += ", wide, as few seeds are" if not seeds or seeds[0] <= 3 else ""
     sections = [
         ("fig3", "Figure 3: learning curves",
          "Test return against environment steps (all individuals' steps count for TERL); mean over seeds "
          "with its 95% confidence interval as a band (n in the legend; Student-t, mean ± t(0.975, n − 1) "
-         "s / √n at each step: at 3 seeds ± 4.30 s / √3 ≈ ± 2.48 s, wide, as few seeds are), read at common "
+         f"s / √n at each step: {band}), read at common "
          "steps: each run's tests are "
          "interpolated linearly onto one grid per algorithm and task (the union of their test steps from "
          "the latest first test to the earliest last test, never extrapolated), so every point averages "
@@ -1354,9 +1384,11 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                        "probability of improvement; its 95% CI only with 5 runs or more in each group). Runs "
                        "that ended short of their budget are left out. **Correlation over runs, not cause**: a "
                        "run whose b found a good policy early can make fewer copies because its B[b] is hard to "
-                       "beat, and fewer copies need not make the run worse. With 3 runs a task's rho can only "
-                       "be ±0.5 or ±1 (also 0 or ±0.87 with ties) and its p-value is at least 1/3: such cells "
-                       "cannot be told from no correlation. CSV: "
+                       "beat, and fewer copies need not make the run worse. "
+                       + ("With 3 runs a task's rho can only be ±0.5 or ±1 (also 0 or ±0.87 with ties) and its "
+                          "p-value is at least 1/3: such cells cannot be told from no correlation. "
+                          if (rep.outcome.loc[rep.outcome["task"] != stats.ALL_TASKS, "n_runs"] <= 3).any() else "")
+                       + "CSV: "
                        f"[{files['outcome_csv']}]({files['outcome_csv']}), "
                        f"[{files['copies_csv']}]({files['copies_csv']}).\n")
             if rep.notes.get("outcome"):

@@ -332,3 +332,22 @@ def test_cli_rejects_a_bad_bootstrap_count(tmp_path, capsys):
     with pytest.raises(SystemExit):
         report.main([str(tmp_path), "--bootstrap-reps", "0"])
     assert "--bootstrap-reps must be at least 1" in capsys.readouterr().err
+
+
+def test_the_few_runs_remarks_follow_the_runs_at_hand(handmade, tmp_path):
+    # 3 runs per arm: the remarks on what 3 runs can show stand; 10 per arm (the 10-seed
+    # study) must not read as a 3-seed report, and the band's half-width is at n = 10.
+    _, rep3, _ = handmade
+    md3 = report.render_markdown(rep3, report.FILES)
+    assert "With 3 runs a per-task interval is wide" in md3 and "with 3 runs per arm its CI" in md3
+    assert "at 3 seeds ± 4.30 s / √3 ≈ ± 2.48 s, wide" in md3 and "give the middle" not in md3
+    rng = np.random.default_rng(0)
+    for algo in ("terl", "td3"):
+        for seed in range(10):
+            f = float(rng.uniform(500, 3000))
+            _run(tmp_path, "Hopper-v5", algo, seed, [(100_000, 10.0), (300_000, f)], 300_000)
+    md10 = report.render_markdown(report.build(tmp_path, reps=200), report.FILES)
+    assert "With 3 runs" not in md10 and "with 3 runs per arm" not in md10 and "wide, as few" not in md10
+    # trim_mean(x, 0.25) of 10 drops 2 at each end; t(0.975, 9) = 2.262 (tables), / sqrt(10) = 0.715
+    assert "a task's 10 runs give the middle 6" in md10
+    assert "at 10 seeds ± 2.26 s / √10 ≈ ± 0.72 s)" in md10
