@@ -26,7 +26,9 @@ layout of the studies' ``results/`` folders (:func:`export_results`).
 ``DIR`` (a finished run of the same config at ``DIR/<env>/<variant>-s<seed>/``), so a grid
 whose experiment folder is gone (a new machine) runs only what is left; the skipped trials
 are recorded in the experiment folder (``skipped_trials.json``) and stay out of
-``--resume``, ``--export`` and the count of unfinished trials (:func:`exported_trials`).
+``--resume``, ``--export`` and the count of unfinished trials (:func:`exported_trials`); a
+note names skipped results made at another commit whose ``terl_ray/`` differs
+(:func:`skipped_commit_note`).
 """
 
 from __future__ import annotations
@@ -219,6 +221,63 @@ def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
                           f"{dest}/<env>/<variant>-s<seed>/summary.json): check the folder, "
                           "or run without --skip-exported to start every trial")
     return found
+
+
+def _git(root: Path, *argv: str) -> subprocess.CompletedProcess | None:
+    try:
+        return subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def skipped_commit_note(dest: str | Path, skipped: list[tuple[str, str]], here: str | None = None,
+                        root: str | Path | None = None) -> str | None:
+    """A one-line note when results that ``--skip-exported`` leaves out were made at another
+    commit than the tree about to run the rest (``here``, by default :func:`source_commit`;
+    ``root`` the git checkout to compare in): the commits, and the files of ``terl_ray/``
+    that differ between them (``git diff --name-only``), so that the user can check that
+    the learner and controller are the skipped runs' (a grid mixing two learners measures
+    neither). None when every result is from this commit or ``terl_ray/`` is the same in both.
+    """
+    here = here or source_commit()
+    root = Path(root) if root is not None else Path(__file__).resolve().parents[2]
+    by_commit: dict[str, int] = {}
+    for _, result in skipped:
+        path = Path(dest) / result / "commit.txt"
+        try:
+            first = path.read_text().splitlines()[0].strip() if path.is_file() else ""
+        except (OSError, IndexError):
+            first = ""
+        by_commit[first or "unknown"] = by_commit.get(first or "unknown", 0) + 1
+    head = here.removesuffix("+dirty")
+    parts = []
+    for commit, n in sorted(by_commit.items()):
+        short = commit[:7]
+        if commit == "unknown":
+            parts.append(f"{n} without a commit.txt naming their commit")
+            continue
+        if commit == here:
+            continue
+        base = commit.removesuffix("+dirty")
+        what = f"{n} at {short}" + (" (with uncommitted terl_ray/ changes)" if commit.endswith("+dirty") else "")
+        if head == "unknown":
+            parts.append(what)
+            continue
+        diff = _git(root, "diff", "--name-only", base, head, "--", "terl_ray")
+        if diff is None or diff.returncode != 0:
+            parts.append(f"{what}, a commit this repository does not have")
+            continue
+        files = [f.removeprefix("terl_ray/") for f in diff.stdout.split()]
+        if not files and not commit.endswith("+dirty") and not here.endswith("+dirty"):
+            continue  # the same terl_ray/: the same learner and controller
+        parts.append(f"{what}, terl_ray/ differing in {len(files)} files ({', '.join(files[:6])}"
+                     f"{', ...' if len(files) > 6 else ''}; git diff {short} {head[:7]} -- terl_ray/)"
+                     if files else what)
+    if not parts:
+        return None
+    return (f"note: skipped results made at another commit than this tree's ({head[:7]}"
+            f"{'+dirty' if here.endswith('+dirty') else ''}): " + "; ".join(parts)
+            + ": check that their learner and controller are this tree's")
 
 
 def drop_trials(exp: Experiment, names: set[str]) -> None:
@@ -483,6 +542,8 @@ def main(argv: list[str] | None = None) -> int:
         lines += [f"  {trial_name(c)}  total_steps={c.total_steps}  exports to {c.env}/{r}"
                   for c, r in zip(exp.trials, exp.result_names())]
         lines += [f"  skipped: {t} (its results are in {r})" for t, r in args.skipped]
+        note = skipped_commit_note(args.skip_exported, args.skipped) if args.skip_exported is not None else None
+        lines += [note] if note else []
         try:
             print("\n".join(lines), flush=True)
         except BrokenPipeError:  # `--dry-run | head`: the reader has what it wanted
@@ -504,6 +565,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.skip_exported is not None:
         print(f"{exp.name}: {len(args.skipped)} trials already in {args.skip_exported}, skipped; "
               f"{len(exp.trials)} to run", flush=True)
+        note = skipped_commit_note(args.skip_exported, args.skipped)
+        if note:
+            print(note, flush=True)
         if not exp.trials:
             return 0
         record_skips(storage / exp.name, args.skipped, args.skip_exported)

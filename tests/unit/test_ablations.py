@@ -519,6 +519,55 @@ def test_skip_exported_runs_the_rest_and_the_experiment_remembers_it(tmp_path, m
     assert "2 trials already in" in capsys.readouterr().out
 
 
+def test_skip_exported_notes_results_made_at_another_commit(tmp_path, capsys):
+    """The note names a skipped result's commit and the terl_ray/ files that differ from this
+    tree, and stays silent where terl_ray/ is the same (a docs-only commit between them)."""
+    import subprocess
+
+    from terl_ray.service import tune as tune_cli
+    from terl_ray.service.tune import skipped_commit_note
+
+    repo = tmp_path / "repo"
+    (repo / "terl_ray").mkdir(parents=True)
+    subprocess.run(["git", "init", "-q", str(repo)], check=True, capture_output=True)
+
+    def commit(files: dict[str, str]) -> str:
+        for name, text in files.items():
+            (repo / name).write_text(text)
+        git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+        subprocess.run(git + ["add", "-A"], check=True, capture_output=True)
+        subprocess.run(git + ["commit", "-qm", "c"], check=True, capture_output=True)
+        return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True, text=True).stdout.strip()
+
+    a = commit({"terl_ray/learner.py": "lr = 1\n", "terl_ray/tune.py": "x = 1\n"})
+    b = commit({"terl_ray/learner.py": "lr = 2\n", "README.md": "v1\n"})
+    c = commit({"README.md": "v2\n"})  # docs only: terl_ray/ as at b
+    dest = tmp_path / "results"
+
+    def result(name: str, first_line: str | None) -> tuple[str, str]:
+        (dest / "Task" / name).mkdir(parents=True)
+        if first_line is not None:
+            (dest / "Task" / name / "commit.txt").write_text(first_line + "\nstarted 2026-12-18T10:00:00Z\n")
+        return (f"trial-{name}", f"Task/{name}")
+
+    same, docs_only = result("here-s0", c), result("docs-s0", b)
+    assert skipped_commit_note(dest, [same, docs_only], here=c, root=repo) is None
+    old, lost, foreign = result("old-s0", a), result("lost-s0", None), result("far-s0", "f" * 40)
+    note = skipped_commit_note(dest, [same, docs_only, old, lost, foreign], here=c, root=repo)
+    assert note.startswith(f"note: skipped results made at another commit than this tree's ({c[:7]}): ")
+    assert f"1 at {a[:7]}, terl_ray/ differing in 1 files (learner.py; git diff {a[:7]} {c[:7]} -- terl_ray/)" in note
+    assert "1 without a commit.txt naming their commit" in note
+    assert "1 at fffffff, a commit this repository does not have" in note
+    assert b[:7] not in note and "\n" not in note
+    # Uncommitted terl_ray/ changes in this tree: even a run from its own commit is noted.
+    assert f"1 at {b[:7]}" in skipped_commit_note(dest, [docs_only], here=c + "+dirty", root=repo)
+    # Through the CLI: the fake results carry commit "abc123", which this checkout has not.
+    (tmp_path / "cli").mkdir()
+    grid, dest = _export_one(tmp_path / "cli")
+    assert tune_cli.main([str(grid), "--storage", str(tmp_path / "s"), "--skip-exported", str(dest), "--dry-run"]) == 0
+    assert "1 at abc123, a commit this repository does not have" in capsys.readouterr().out
+
+
 def test_skip_exported_bad_uses_fail_with_one_line(tmp_path, capsys):
     from terl_ray.service import tune as tune_cli
 
