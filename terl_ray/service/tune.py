@@ -75,18 +75,27 @@ def terl_trainable(config: dict) -> None:
     note_commit(run_dir, "finished")
 
 
+#: The checkout ``terl_ray`` is imported from.
+_TREE = Path(__file__).resolve().parents[2]
+
+
+def _git(root: Path, *argv: str) -> str | None:
+    """The output of ``git -C root ARGV``, or None where git is missing or fails."""
+    try:
+        out = subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout if out.returncode == 0 else None
+
+
 def source_commit() -> str:
     """The commit of the tree ``terl_ray`` is imported from, ``+dirty`` when terl_ray/ has
     uncommitted changes, or ``unknown`` outside a git checkout."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=30, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "terl_ray"],
-                               capture_output=True, text=True, timeout=30, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
+    head = (_git(_TREE, "rev-parse", "HEAD") or "").strip()
+    dirty = _git(_TREE, "status", "--porcelain", "--", "terl_ray")
+    if not head or dirty is None:
         return "unknown"
-    return head + ("+dirty" if dirty else "") if head else "unknown"
+    return head + ("+dirty" if dirty.strip() else "")
 
 
 def note_commit(run_dir: Path, what: str) -> None:
@@ -223,13 +232,6 @@ def exported_trials(exp: Experiment, dest: str | Path) -> list[tuple[str, str]]:
     return found
 
 
-def _git(root: Path, *argv: str) -> subprocess.CompletedProcess | None:
-    try:
-        return subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
 def skipped_commit_note(dest: str | Path, skipped: list[tuple[str, str]], here: str | None = None,
                         root: str | Path | None = None) -> str | None:
     """A one-line note when results that ``--skip-exported`` leaves out were made at another
@@ -240,7 +242,7 @@ def skipped_commit_note(dest: str | Path, skipped: list[tuple[str, str]], here: 
     neither). None when every result is from this commit or ``terl_ray/`` is the same in both.
     """
     here = here or source_commit()
-    root = Path(root) if root is not None else Path(__file__).resolve().parents[2]
+    root = Path(root) if root is not None else _TREE
     by_commit: dict[str, int] = {}
     for _, result in skipped:
         path = Path(dest) / result / "commit.txt"
@@ -249,34 +251,30 @@ def skipped_commit_note(dest: str | Path, skipped: list[tuple[str, str]], here: 
         except (OSError, IndexError):
             first = ""
         by_commit[first or "unknown"] = by_commit.get(first or "unknown", 0) + 1
-    head = here.removesuffix("+dirty")
+    head, here_dirty = here.removesuffix("+dirty"), here.endswith("+dirty")
     parts = []
     for commit, n in sorted(by_commit.items()):
-        short = commit[:7]
         if commit == "unknown":
             parts.append(f"{n} without a commit.txt naming their commit")
             continue
         if commit == here:
             continue
-        base = commit.removesuffix("+dirty")
-        what = f"{n} at {short}" + (" (with uncommitted terl_ray/ changes)" if commit.endswith("+dirty") else "")
-        if head == "unknown":
-            parts.append(what)
-            continue
-        diff = _git(root, "diff", "--name-only", base, head, "--", "terl_ray")
-        if diff is None or diff.returncode != 0:
-            parts.append(f"{what}, a commit this repository does not have")
-            continue
-        files = [f.removeprefix("terl_ray/") for f in diff.stdout.split()]
-        if not files and not commit.endswith("+dirty") and not here.endswith("+dirty"):
-            continue  # the same terl_ray/: the same learner and controller
-        parts.append(f"{what}, terl_ray/ differing in {len(files)} files ({', '.join(files[:6])}"
-                     f"{', ...' if len(files) > 6 else ''}; git diff {short} {head[:7]} -- terl_ray/)"
-                     if files else what)
+        dirty = commit.endswith("+dirty")
+        what = f"{n} at {commit[:7]}" + (" (with uncommitted terl_ray/ changes)" if dirty else "")
+        if head != "unknown":
+            out = _git(root, "diff", "--name-only", commit.removesuffix("+dirty"), head, "--", "terl_ray")
+            if out is None:
+                what += ", a commit this repository does not have"
+            elif files := [f.removeprefix("terl_ray/") for f in out.split()]:
+                what += (f", terl_ray/ differing in {len(files)} files ({', '.join(files[:6])}"
+                         f"{', ...' if len(files) > 6 else ''}; git diff {commit[:7]} {head[:7]} -- terl_ray/)")
+            elif not (dirty or here_dirty):
+                continue  # the same terl_ray/: the same learner and controller
+        parts.append(what)
     if not parts:
         return None
     return (f"note: skipped results made at another commit than this tree's ({head[:7]}"
-            f"{'+dirty' if here.endswith('+dirty') else ''}): " + "; ".join(parts)
+            f"{'+dirty' if here_dirty else ''}): " + "; ".join(parts)
             + ": check that their learner and controller are this tree's")
 
 
