@@ -7,7 +7,7 @@ report folder gets:
                                test return, environment × algorithm (best mean per row in
                                bold; a run that ended short of its budget, or past it, marked)
     table2_late.csv            the same with each run's mean test return over the last 10%
-                               of its budget (also in report.md)
+                               of its budget, a fixed count of its last tests (also in report.md)
     stats_iqm.csv              IQM of the final and of the late-average return per task and
                                over the normalised tasks, with 95% stratified-bootstrap CIs
                                (rliable; analysis.stats)
@@ -70,7 +70,7 @@ from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_s
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
+from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -234,18 +234,33 @@ def colours(variants: Sequence[str]) -> dict[str, str]:
 LATE_FRACTION = 0.1
 
 
+def late_count(g: pd.DataFrame, fraction: float = LATE_FRACTION) -> int:
+    """How many of one run's last tests its late-training average takes: the tests that cover
+    the last ``fraction`` of its budget, round(fraction x budget / ``test_every``), at least 1
+    (6 at 300,000 steps with a test every 5,000). A fixed count, not a window of steps: a test
+    lands a few hundred steps after its scheduled point (an episode or generation ends
+    first), so a window "t >= last t - fraction x budget" held 6 tests in one run and 7 in
+    another. A run without ``test_every`` (not a run of this project) falls back to that
+    window, the only reading its tests allow."""
+    t = g["t"].to_numpy(float)
+    budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
+    every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
+    if np.isfinite(every) and every > 0:
+        return max(1, int(math.floor(fraction * budget / every + 0.5)))
+    return max(1, int(np.sum(t >= t.max() - fraction * budget)))
+
+
 def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     """One row per run like :func:`final_returns` (its last test's t), but ``return_mean`` is
-    the mean of the run's tests with t >= last t - ``fraction`` x its budget: a final return
-    less at the mercy of one test (Hopper's tests swing by thousands from one to the next)."""
+    the mean of its last :func:`late_count` tests (those over the last ``fraction`` of its
+    budget): a final return less at the mercy of one test (Hopper's tests swing by thousands
+    from one to the next). NaN if any of those tests is NaN, as the final return would be."""
     if df.empty:
         return df.copy()
     rows = []
     for _, g in df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False):
         last = g.iloc[-1].copy()
-        budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(last["t"])
-        window = g[g["t"] >= last["t"] - fraction * budget]
-        last["return_mean"] = float(window["return_mean"].mean())
+        last["return_mean"] = float(g["return_mean"].tail(late_count(g, fraction)).mean(skipna=False))
         rows.append(last)
     out = pd.DataFrame(rows)
     return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
@@ -278,15 +293,11 @@ def run_scores(df: pd.DataFrame, late_fraction: float | None = None) -> pd.DataF
 
 
 def late_window_sizes(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.Series:
-    """How many tests each run's late-training window holds (:func:`late_returns`)."""
+    """How many tests each run's late-training average holds (:func:`late_returns`)."""
     if df.empty:
         return pd.Series(dtype=int)
-    sizes = []
-    for _, g in df.groupby(["run_dir", "variant"], sort=False):
-        last = float(g["t"].max())
-        budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else last
-        sizes.append(int((g["t"] >= last - fraction * budget).sum()))
-    return pd.Series(sizes, dtype=int)
+    return pd.Series([min(late_count(g, fraction), len(g)) for _, g in df.groupby(["run_dir", "variant"], sort=False)],
+                     dtype=int)
 
 
 def final_table(df: pd.DataFrame, variants: Sequence[str] | None = None,
@@ -725,13 +736,20 @@ def iqm_markdown(st: Statistics, statistic: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _p_value(p) -> str:
+    """'; p = 0.20' for a cell of P(TERL > X) (its permutation test), '' without one."""
+    if p is None or pd.isna(p):
+        return ""
+    return f"; p = {p:.3f}" if p < 0.01 else f"; p = {p:.2f}"
+
+
 def improvement_markdown(st: Statistics) -> str:
     """Rows = (statistic, Y), columns = tasks (+ all tasks), cells 'P [low, high]'."""
     t = st.improvement
     if t.empty:
         return "_(no pairs)_\n"
     cols = [c for c in st.tasks if c in set(t["task"])] + ([stats.ALL_TASKS] if (t["task"] == stats.ALL_TASKS).any() else [])
-    lines = ["| return | P(TERL > X) | " + " | ".join(cols) + " |", "|---|---|" + "---:|" * len(cols)]
+    lines = ["| return | P(TERL > X) [95% CI]; permutation p | " + " | ".join(cols) + " |", "|---|---|" + "---:|" * len(cols)]
     for statistic in STATISTICS:
         sub = t[t["statistic"] == statistic]
         for y in variant_order(sub["y"]):
@@ -739,7 +757,8 @@ def improvement_markdown(st: Statistics) -> str:
             for c in cols:
                 r = sub[(sub["y"] == y) & (sub["task"] == c)]
                 cells.append("–" if r.empty else
-                             f"{r.iloc[0]['p']:.2f} [{r.iloc[0]['ci_low']:.2f}, {r.iloc[0]['ci_high']:.2f}]")
+                             f"{r.iloc[0]['p']:.2f} [{r.iloc[0]['ci_low']:.2f}, {r.iloc[0]['ci_high']:.2f}]"
+                             + _p_value(r.iloc[0].get("p_value")))
             lines.append(f"| {STATISTICS[statistic]} | X = {label(y)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -767,9 +786,13 @@ def normalisation_lines(st: Statistics) -> list[str]:
         g = fr[fr["env"] == task]
         if g.empty:
             continue
-        budget = g["total_steps"].max()
-        a = stats.anchor(task, budget)
-        if a is None:
+        budgets = sorted({float(b) for b in g["total_steps"]}, key=lambda b: (np.isnan(b), b))
+        a = stats.task_anchor(task, budgets)
+        if a is None and len(budgets) > 1:
+            out.append(f"{task}: **raw scores** (its runs have different budgets, "
+                       f"{', '.join('?' if np.isnan(b) else f'{int(b):,}' for b in budgets)} steps: one scale for all)")
+        elif a is None:
+            budget = budgets[0]
             out.append(f"{task}: **raw scores** (no random-policy and published-TD3 anchors at "
                        f"{'?' if pd.isna(budget) else f'{int(budget):,}'} steps)")
         else:
@@ -856,6 +879,19 @@ def figure_profiles(st: Statistics):
     return fig
 
 
+def _coverage_remark(ns: list[int]) -> str:
+    """What the percentile-bootstrap intervals cover at the runs per cell at hand."""
+    if not ns or ns[0] > 10:
+        return ""
+    text = ("A percentile-bootstrap interval covers less than its nominal 95% at few runs: for normal "
+            "scores a per-task interval of the IQM holds the true IQM about 75% of the time at 3 runs, 91% "
+            "at 5 and 93% at 10 (simulated by `python benchmarks/bootstrap_coverage.py`)")
+    if ns[0] <= 3:
+        text += (f"; with {ns[0]} runs a per-task interval is nearly always the range of the runs, lowest to "
+                 "highest (a resample takes the lowest run three times with probability 1/27, more than 2.5%)")
+    return text + ". "
+
+
 def _runs_per_cell(st: Statistics) -> list[int]:
     """The distinct numbers of runs behind the per-task cells (final return), smallest first."""
     t = st.iqm[(st.iqm["statistic"] == "final") & (st.iqm["task"] != stats.ALL_TASKS)]
@@ -890,8 +926,8 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
     out = ["## Interval estimates, probability of improvement, power\n",
            "Following Agarwal et al. (NeurIPS 2021, \"Deep RL at the Edge of the Statistical Precipice\"), "
            f"computed with its library rliable {version} (`terl_ray.analysis.stats`). Each run counts with "
-           f"its final return and, separately, its late-training average (its mean test over the last "
-           f"{LATE_FRACTION:.0%} of its budget), as in Table 2. Scores per task:\n"]
+           f"its final return and, separately, its late-training average (the mean of its last tests, those over "
+           f"the last {LATE_FRACTION:.0%} of its budget), as in Table 2. Scores per task:\n"]
     out += [f"- {line}" for line in normalisation_lines(st)]
     out.append("")
     out.append(f"IQM is the interquartile mean, rliable's `aggregate_iqm` = `scipy.stats.trim_mean(x, 0.25)` over "
@@ -901,8 +937,7 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
                "Intervals are 95% stratified-bootstrap CIs (runs resampled within each task; percentile "
                f"method; {st.reps:,} replications; numpy seeded with {st.seed} before each estimate, so the "
                "report regenerates to the same digits). "
-               + (f"With {ns[0]} runs a per-task interval is wide and coarse: its ends are scores of single "
-                  "runs or means of two. " if few else "")
+               + _coverage_remark(ns)
                + "The aggregate (\"all tasks\") takes only "
                "normalised tasks; P(TERL > X) is rank-based and needs no normalisation, so its aggregate "
                "averages every task where both ran. Cells marked † hold a run that ended short of its budget. "
@@ -914,18 +949,23 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
     out.append("P(TERL > X): the probability that a run of TERL scores above a run of X on the same task (per "
                "task the Mann-Whitney U over n_TERL x n_X, a tie counting 1/2; averaged over tasks for the "
                "aggregate), with its 95% stratified-bootstrap CI (the two sets of runs resampled "
-               "independently). 0.5 is no difference"
-               + (f"; with {ns[0]} runs per arm its CI almost always spans it" if few else "") + ". "
+               "independently). 0.5 is no difference; p is the two-sided permutation test of it (the arm "
+               "labels shuffled among the runs of each task, statistic |P - 0.5|; exact over every split when "
+               f"the splits number {stats.PERMUTATIONS:,} or fewer, else {stats.PERMUTATIONS:,} random ones; "
+               "`stats.improvement_test`). Read p, not whether the CI spans 0.5: with few runs the bootstrap CI "
+               "excludes 0.5 more often than 5% of the time when the arms do not differ (in 19% of tasks "
+               "at 3 runs per arm, 9% at 5, 6% at 10, for normal scores; the test rejects at most 5%: "
+               "`benchmarks/bootstrap_coverage.py`). "
                f"CSV: [{files['poi_csv']}]({files['poi_csv']}).\n")
     out.append(improvement_markdown(st))
     if not st.power.empty:
         out.append("### Power\n")
-        out.append("Seeds per arm a two-sided two-sample t-test (equal n, pooled variance, alpha "
+        out.append("Seeds per arm a two-sided two-sample t-test (the same n in each arm, pooled variance, alpha "
                    f"{stats.ALPHA:g}) needs for power {stats.POWER:g} against the paper's 1M-step margin of TERL "
                    "over TD3 (its Table 2: Hopper 836, HalfCheetah 752, Walker2d 763), at the spread observed "
                    "here (the pooled sample std of the two arms; d = margin / pooled std). Power from the "
                    "noncentral t distribution (scipy), not the normal approximation; \"power now\" is the "
-                   "power with the runs at hand. The margins are at 1M steps, these runs at their own budget: "
+                   "power with the runs at hand (each arm's own n). The margins are at 1M steps, these runs at their own budget: "
                    "the line says how many seeds such a margin would need at this spread, not that the margin "
                    f"holds here. CSV: [{files['power_csv']}]({files['power_csv']}).\n")
         out.append(power_markdown(st))
@@ -1146,6 +1186,10 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     if len(windows) and (windows == 1).all():
         late_md += (f"\nEvery run has a single test in its last {LATE_FRACTION:.0%}: here the late-training "
                     "average is the final return.\n")
+    elif len(windows):
+        lo, hi = int(windows.min()), int(windows.max())
+        late_md += (f"\nEach run's average holds its last {lo} tests.\n" if lo == hi else
+                    f"\nA run's average holds its last {lo} to {hi} tests (budgets or test intervals differ).\n")
     # ----- statistics
     st = statistics(df, reps, seed)
     fig_int, fig_prof = figure_intervals(st), figure_profiles(st)
@@ -1295,8 +1339,10 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
     if not rep.late.empty:
         out.append("### Late-training average\n")
         out.append(f"The same (mean ± sample std (n − 1), {n_phrase(rep.late)}), but each run counts with the "
-                   f"mean of its tests over the last {LATE_FRACTION:.0%} of its budget (t from its last test's "
-                   f"minus {LATE_FRACTION:g} x budget), so that one test's swing weighs less. "
+                   f"mean of its tests over the last {LATE_FRACTION:.0%} of its budget, so that one test's swing weighs "
+                   f"less: a fixed count of its last tests, round({LATE_FRACTION:g} x budget / test interval), not "
+                   "a window of steps (a test lands some steps after its scheduled point, so a window would hold "
+                   "one test more in some runs than in others). "
                    f"CSV: [{files['late_csv']}]({files['late_csv']}).\n")
         out.append(rep.late_md)
     out.append("### In the paper's layout\n")
@@ -1504,7 +1550,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed,
                               seeds=seeds, envs=envs)
-    except (NoRunsError, FileNotFoundError) as exc:
+    except (NoRunsError, RepeatedRunError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"report: {len(written)} files in {args.out}; open {written['report']}")

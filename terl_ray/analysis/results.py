@@ -52,7 +52,7 @@ DEFAULT_RATIO = 0.25
 
 #: Columns of :func:`load_runs`, in order.
 COLUMNS = ["algorithm", "variant", "env", "seed", "t", "stage", "return_mean", "return_std",
-           "individual", "run_dir", "pop_size", "ratio", "stage2_t", "total_steps", "wall_time"]
+           "individual", "run_dir", "pop_size", "ratio", "stage2_t", "total_steps", "test_every", "wall_time"]
 
 #: Columns of :func:`list_runs` (one row per run folder).
 RUN_COLUMNS = ["run_dir", "algorithm", "variant", "env", "seed", "pop_size", "ratio",
@@ -72,6 +72,10 @@ ABLATIONS = STAGE_ABLATIONS + ("own-best",)
 
 class NoRunsError(ValueError):
     """A path given to :func:`load_runs` holds no run folder (or no run has a test yet)."""
+
+
+class RepeatedRunError(ValueError):
+    """The paths given to :func:`load_runs` hold one run twice (a results folder and its copy)."""
 
 
 # --------------------------------------------------------------------------- discovery
@@ -210,6 +214,7 @@ def run_info(run_dir: str | Path) -> dict[str, Any]:
         "pop_size": np.nan if pop is None else float(pop),
         "ratio": np.nan if ratio is None else float(ratio),
         "total_steps": np.nan if cfg.get("total_steps") is None else float(cfg["total_steps"]),
+        "test_every": np.nan if terl.get("test_every") is None else float(terl["test_every"]),
         "stage2_t": np.nan if s2 is None else float(s2),
         "complete": (p / "summary.json").is_file(),
     }
@@ -238,6 +243,7 @@ def load_run(run_dir: str | Path) -> pd.DataFrame:
         "ratio": info["ratio"],
         "stage2_t": info["stage2_t"],
         "total_steps": info["total_steps"],
+        "test_every": info["test_every"],
         "wall_time": tests["wall_time"].astype(float) if "wall_time" in tests else np.nan,
     })
     out = out[COLUMNS].sort_values("t", kind="stable").reset_index(drop=True)
@@ -348,7 +354,8 @@ def list_runs(*paths: str | Path) -> pd.DataFrame:
 def load_runs(*paths: str | Path) -> pd.DataFrame:
     """Every test of every run under ``paths`` (run or experiment folders), as one frame.
 
-    A folder reached twice (e.g. a run and the experiment holding it) counts once.
+    A folder reached twice (e.g. a run and the experiment holding it) counts once; the same
+    run in two folders (variant, task, seed and budget alike) raises :class:`RepeatedRunError`.
     Raises :class:`NoRunsError` when a path holds no run, or no run has a test yet.
     """
     dirs = _run_dirs(paths)
@@ -360,7 +367,25 @@ def load_runs(*paths: str | Path) -> pd.DataFrame:
         )
     df = pd.concat(frames, ignore_index=True)
     df["seed"] = df["seed"].astype("Int64")
+    _refuse_repeated_runs(df)
     return df[COLUMNS]
+
+
+def _refuse_repeated_runs(df: pd.DataFrame) -> None:
+    """A run counted twice would count as two seeds: the same method, task, seed and budget in
+    two folders (a results folder and a copy of it, a run and its re-run) is refused."""
+    runs = df.drop_duplicates(["run_dir", "variant"])
+    key = ["variant", "env", "seed", "total_steps"]
+    rep = runs[runs.duplicated(key, keep=False)]
+    if rep.empty:
+        return
+    (variant, env, seed, budget), g = next(iter(rep.groupby(key, dropna=False, sort=False)))
+    where = " and ".join(g["run_dir"].tolist())
+    steps = "" if pd.isna(budget) else f", {int(budget):,} steps"
+    more = rep.groupby(key, dropna=False).ngroups - 1
+    raise RepeatedRunError(f"the same run twice: {env} {variant} seed {seed}{steps}, in {where}"
+                     + (f" (and {more} more such)" if more else "")
+                     + ": a copy would count as a second seed; pass the folders so that each run is in one")
 
 
 def final_returns(df: pd.DataFrame) -> pd.DataFrame:
@@ -386,6 +411,7 @@ __all__ = [
     "COLUMNS",
     "DEFAULT_RATIO",
     "NoRunsError",
+    "RepeatedRunError",
     "RUN_COLUMNS",
     "final_returns",
     "find_run_dirs",

@@ -35,6 +35,7 @@ Conventions (the report states them too):
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
@@ -50,6 +51,9 @@ BOOTSTRAP_REPS = 1000
 
 #: The seed of every bootstrap, so a report regenerates to the same digits.
 BOOTSTRAP_SEED = 0
+
+#: Permutations of :func:`spearman_test` and :func:`improvement_test` (the latter exact below it).
+PERMUTATIONS = 10_000
 
 #: Coverage of every interval.
 CI_SIZE = 0.95
@@ -246,6 +250,53 @@ def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, see
     return _MEMO[key]
 
 
+def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) of the last two axes' runs, a tie counting 1/2 (the Mann-Whitney U / (n_x n_y)),
+    over any leading axes: x (..., n_x), y (..., n_y) -> (...)."""
+    gt = x[..., :, None] > y[..., None, :]
+    eq = x[..., :, None] == y[..., None, :]
+    return (gt + 0.5 * eq).mean(axis=(-2, -1))
+
+
+def improvement_test(xs: Sequence[Sequence[float]], ys: Sequence[Sequence[float]],
+                     permutations: int = PERMUTATIONS, seed: int = BOOTSTRAP_SEED) -> float:
+    """Two-sided p-value of "no difference" for P(X > Y) averaged over tasks (task j's runs
+    ``xs[j]`` against ``ys[j]``): a stratified permutation test, the arm labels shuffled among
+    the runs of each task, the statistic |P - 1/2|. Exact (every split of every task, the
+    observed one included) when the splits number at most ``permutations`` in all; else
+    ``permutations`` random ones from ``numpy.random.default_rng(seed)`` with the +1
+    correction, p = (1 + #{|P* - 1/2| >= |P - 1/2|}) / (1 + permutations). Valid at any n,
+    unlike asking whether the bootstrap CI of P spans 1/2 (at 3 runs per arm that CI excludes
+    1/2 in about 19% of tasks where the arms do not differ: benchmarks/bootstrap_coverage.py). NaN when a task lacks runs."""
+    tasks = [(np.asarray(a, float), np.asarray(b, float)) for a, b in zip(xs, ys, strict=True)]
+    if not tasks or any(len(a) == 0 or len(b) == 0 for a, b in tasks):
+        return float("nan")
+    if not all(np.isfinite(a).all() and np.isfinite(b).all() for a, b in tasks):
+        raise ValueError("scores hold NaN or inf: every run needs a finite score")
+    observed = abs(np.mean([_poi(a, b) for a, b in tasks]) - 0.5)
+    splits = [math.comb(len(a) + len(b), len(a)) for a, b in tasks]
+    tol = 1e-12
+    if math.prod(splits) <= permutations:  # exact: the distribution of the mean over tasks
+        total = np.zeros(1)
+        for a, b in tasks:
+            z, na = np.concatenate([a, b]), len(a)
+            per = []
+            for chosen in itertools.combinations(range(len(z)), na):
+                mask = np.zeros(len(z), bool)
+                mask[list(chosen)] = True
+                per.append(_poi(z[mask], z[~mask]))
+            total = np.add.outer(total, np.asarray(per)).ravel()
+        return float(np.mean(np.abs(total / len(tasks) - 0.5) >= observed - tol))
+    rng = np.random.default_rng(seed)
+    total = np.zeros(permutations)
+    for a, b in tasks:
+        z = np.concatenate([a, b])
+        shuffled = rng.permuted(np.broadcast_to(z, (permutations, len(z))), axis=1)
+        total += _poi(shuffled[:, :len(a)], shuffled[:, len(a):])
+    hits = int(np.sum(np.abs(total / len(tasks) - 0.5) >= observed - tol))
+    return (1 + hits) / (1 + permutations)
+
+
 def performance_profile(scores: np.ndarray, taus: np.ndarray, reps: int = BOOTSTRAP_REPS,
                         seed: int = BOOTSTRAP_SEED) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fraction of runs with score > tau, lower, upper) at each tau: rliable's score
@@ -284,8 +335,6 @@ def mean_band(curves: np.ndarray, size: float = CI_SIZE) -> tuple[np.ndarray, np
     return mean, mean - half, mean + half
 
 
-#: Permutations of :func:`spearman_test`.
-PERMUTATIONS = 10_000
 
 
 def _centred_ranks(v: np.ndarray) -> np.ndarray:
@@ -375,15 +424,17 @@ def _matrix(scores) -> np.ndarray:
 # --------------------------------------------------------------------------- power
 
 
-def t_test_power(d: float, n: int, alpha: float = ALPHA) -> float:
-    """Power of the two-sided two-sample t-test (n per arm, pooled variance) at effect size
-    d = margin / sigma: exact, from the noncentral t distribution."""
+def t_test_power(d: float, n: int, alpha: float = ALPHA, n_y: int | None = None) -> float:
+    """Power of the two-sided two-sample t-test (pooled variance) at effect size d = margin /
+    sigma, with n runs in one arm and ``n_y`` (default n) in the other: exact, from the
+    noncentral t distribution (df n + n_y - 2, noncentrality d sqrt(n n_y / (n + n_y)))."""
     from scipy import stats
 
-    if n < 2:
+    m = n if n_y is None else n_y
+    if n < 2 or m < 2:
         return float("nan")
-    df = 2 * n - 2
-    nc = abs(d) * math.sqrt(n / 2.0)
+    df = n + m - 2
+    nc = abs(d) * math.sqrt(n * m / (n + m))
     crit = stats.t.ppf(1 - alpha / 2, df)
     return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
 
@@ -395,9 +446,9 @@ def seeds_needed(d: float, alpha: float = ALPHA, power: float = POWER, n_max: in
         return None
     lo, hi = 2, 2
     while t_test_power(d, hi, alpha) < power:
-        lo, hi = hi, hi * 2
-        if hi > n_max:
+        if hi >= n_max:
             return None
+        lo, hi = hi + 1, min(hi * 2, n_max)
     while lo < hi:  # the power grows with n: bisect for the first n that reaches it
         mid = (lo + hi) // 2
         if t_test_power(d, mid, alpha) >= power:
@@ -424,18 +475,30 @@ ALL_TASKS = "all tasks"
 
 STAT_COLUMNS = ["statistic", "task", "variant", "normalised", "n_runs", "iqm", "ci_low", "ci_high",
                 "mean", "short_runs", "anchor"]
-POI_COLUMNS = ["statistic", "task", "x", "y", "n_tasks", "n_x", "n_y", "p", "ci_low", "ci_high"]
+POI_COLUMNS = ["statistic", "task", "x", "y", "n_tasks", "n_x", "n_y", "p", "ci_low", "ci_high", "p_value"]
 POWER_COLUMNS = ["statistic", "task", "x", "y", "n_x", "n_y", "sd_x", "sd_y", "pooled_sd", "margin",
                  "effect_size", "power_now", "seeds_per_arm"]
 
 
+def task_anchor(env: str, budgets: Sequence[float]) -> Anchor | None:
+    """The anchor of a task whose runs had ``budgets``: :func:`anchor` when they all share one
+    budget, else None (raw scores for the whole task: a task normalised for some runs and raw
+    for others would mix two scales in one IQM)."""
+    b = [np.nan if x is None else float(x) for x in budgets]
+    if not b or not np.isfinite(b).all() or len(set(b)) != 1:
+        return None
+    return anchor(env, b[0])
+
+
 def normalised_frame(scores: pd.DataFrame) -> pd.DataFrame:
     """The score frame with ``norm`` (the normalised score, or the raw one where the task has
-    no anchor), ``normalised`` (bool) and ``anchor`` (its description, '' for raw)."""
+    no anchor: :func:`task_anchor`, decided per task), ``normalised`` (bool) and ``anchor``
+    (its description, '' for raw)."""
     out = scores.copy()
+    anchors = {env: task_anchor(env, g["total_steps"].tolist()) for env, g in out.groupby("env", sort=False)}
     norm, flag, desc = [], [], []
     for _, r in out.iterrows():
-        a = anchor(r["env"], r.get("total_steps"))
+        a = anchors[r["env"]]
         norm.append(float(a.normalise(r["score"])) if a else float(r["score"]))
         flag.append(a is not None)
         desc.append(a.source if a else "")
@@ -492,8 +555,9 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
 
 def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[str], tasks: Sequence[str],
                       reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
-    """P(x > y) and its interval per statistic, task and y in ``others``, then over every task
-    where both ran with the same number of runs per task (:data:`ALL_TASKS`)."""
+    """P(x > y), its interval and its permutation p-value (:func:`improvement_test`) per
+    statistic, task and y in ``others``, then over every task where both ran with the same
+    number of runs per task (:data:`ALL_TASKS`)."""
     rows = []
     for stat, fr in frames.items():
         for y in others:
@@ -506,7 +570,8 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
                 both.append(task)
                 p, lo, hi = improvement_ci(a, b, reps, seed)
                 rows.append({"statistic": stat, "task": task, "x": x, "y": y, "n_tasks": 1, "n_x": len(a),
-                             "n_y": len(b), "p": p, "ci_low": lo, "ci_high": hi})
+                             "n_y": len(b), "p": p, "ci_low": lo, "ci_high": hi,
+                             "p_value": improvement_test([a], [b], seed=seed)})
             if len(both) < 2:
                 continue
             mx, my = task_matrix(fr, x, both, "score"), task_matrix(fr, y, both, "score")
@@ -514,7 +579,8 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
                 continue
             p, lo, hi = improvement_ci(mx, my, reps, seed)
             rows.append({"statistic": stat, "task": ALL_TASKS, "x": x, "y": y, "n_tasks": len(both),
-                         "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi})
+                         "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi,
+                         "p_value": improvement_test(mx.T, my.T, seed=seed)})
     return pd.DataFrame(rows, columns=POI_COLUMNS)
 
 
@@ -536,7 +602,7 @@ def power_table(frames: dict[str, pd.DataFrame], tasks: Sequence[str], x: str = 
             rows.append({"statistic": stat, "task": task, "x": x, "y": y, "n_x": len(a), "n_y": len(b),
                          "sd_x": float(np.std(a, ddof=1)), "sd_y": float(np.std(b, ddof=1)), "pooled_sd": sp,
                          "margin": m, "effect_size": d,
-                         "power_now": t_test_power(d, min(len(a), len(b))) if np.isfinite(d) else 1.0,
+                         "power_now": t_test_power(d, len(a), n_y=len(b)) if np.isfinite(d) else 1.0,
                          "seeds_per_arm": seeds_needed(d) if np.isfinite(d) else 2})
     return pd.DataFrame(rows, columns=POWER_COLUMNS)
 

@@ -100,8 +100,8 @@ def test_late_table_equals_an_independent_computation(full_report, runset):
     for rd in ind.run_dirs(runset.root):
         cfg = ind.config(rd)
         rows = ind.tests(rd)
-        last_t = max(r["t"] for r in rows)
-        window = [r["return_mean"] for r in rows if r["t"] >= last_t - 0.1 * cfg["total_steps"]]
+        k = max(1, round(0.1 * cfg["total_steps"] / cfg["terl"]["test_every"]))
+        window = [r["return_mean"] for r in sorted(rows, key=lambda r: r["t"])][-k:]
         groups.setdefault((cfg["env"], ind.variant(cfg)), []).append(sum(window) / len(window))
     csv = pd.read_csv(full_report / "table2_late.csv")
     assert set(zip(csv["env"], csv["variant"])) == {k for k in groups if k[1] in ("terl", "td3")}
@@ -112,15 +112,40 @@ def test_late_table_equals_an_independent_computation(full_report, runset):
 
 
 def test_late_returns_average_the_window_by_hand():
-    # One run, budget 1,000: tests at 700, 800, 900, 1000 with returns 1, 2, 4, 8. The last
-    # 10% (t >= 900) averages 4 and 8; the last 30% (t >= 700) all four.
+    # One run, budget 1,000, a test every 100: tests at 700, 800, 900, 1000 with returns 1, 2,
+    # 4, 8. The last 10% is round(0.1 x 1000 / 100) = 1 test (8); the last 30% the last 3.
     df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "td3", "algorithm": "td3", "seed": 0,
-                       "t": [1000, 700, 900, 800], "return_mean": [8.0, 1.0, 4.0, 2.0], "total_steps": 1000.0})
-    assert report.late_returns(df, 0.1)["return_mean"].tolist() == [6.0]
-    assert report.late_returns(df, 0.3)["return_mean"].tolist() == [3.75]
+                       "t": [1000, 700, 900, 800], "return_mean": [8.0, 1.0, 4.0, 2.0], "total_steps": 1000.0,
+                       "test_every": 100.0})
+    assert report.late_returns(df, 0.1)["return_mean"].tolist() == [8.0]
+    assert report.late_returns(df, 0.3)["return_mean"].tolist() == [pytest.approx(14.0 / 3)]
     assert report.late_returns(df, 0.1)["t"].tolist() == [1000]  # the last test's step
-    assert report.final_table(df, late_fraction=0.1)["mean"].tolist() == [6.0]
+    assert report.final_table(df, late_fraction=0.3)["mean"].tolist() == [pytest.approx(14.0 / 3)]
     assert report.final_table(df)["mean"].tolist() == [8.0]
+    # a run without test_every (not one of ours): the window of steps, t >= 1000 - 300: all four
+    assert report.late_returns(df.drop(columns="test_every"), 0.3)["return_mean"].tolist() == [3.75]
+
+
+def test_late_average_takes_the_same_number_of_tests_when_tests_land_late():
+    # Two runs, budget 1,000, a test every 100, the last 20% = 2 tests. Run a tests exactly on
+    # the grid; run b's tests land a few steps after their points (an episode ends first). A
+    # window of steps "t >= last t - 200" would hold 3 tests of a (800, 900, 1000) and 2 of b
+    # (902, 1010): the count must not depend on where a test happened to land.
+    a = pd.DataFrame({"run_dir": "a", "seed": 0, "t": [800, 900, 1000], "return_mean": [1.0, 2.0, 3.0]})
+    b = pd.DataFrame({"run_dir": "b", "seed": 1, "t": [803, 902, 1010], "return_mean": [1.0, 2.0, 3.0]})
+    df = pd.concat([a, b]).assign(env="E", variant="td3", algorithm="td3", total_steps=1000.0, test_every=100.0)
+    assert report.late_window_sizes(df, 0.2).tolist() == [2, 2]
+    assert report.late_returns(df, 0.2)["return_mean"].tolist() == [2.5, 2.5]
+
+
+def test_a_non_finite_test_in_the_late_window_makes_the_late_average_nan():
+    # as it makes the final return NaN: both statistics then leave the run out with a note
+    df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "td3", "algorithm": "td3", "seed": 0,
+                       "t": [700, 800, 900, 1000], "return_mean": [1.0, 2.0, 3.0, np.nan], "total_steps": 1000.0,
+                       "test_every": 100.0})
+    assert np.isnan(report.late_returns(df, 0.3)["return_mean"].iloc[0])
+    late = report.run_scores(df, 0.3)
+    assert not np.isfinite(late["score"]).any()
 
 
 def test_markdown_table_numbers_and_bold(full_report, runset):

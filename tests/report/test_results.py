@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from terl_ray.analysis import results
-from terl_ray.analysis.results import NoRunsError, final_returns, list_runs, load_runs, stage2_start, to_parquet
+from terl_ray.analysis.results import NoRunsError, RepeatedRunError, final_returns, list_runs, load_runs, stage2_start, to_parquet
 
 from . import independent as ind
 
@@ -111,6 +111,30 @@ def test_list_runs_counts_tests(runset):
 ])
 def test_variant_names(algo, ratio, want):
     assert results.variant_name(algo, ratio) == want
+
+
+def test_the_same_run_in_two_folders_is_refused(runset, tmp_path, capsys):
+    # a results folder and a copy of it (e.g. the 3-seed study and the 10-seed study that holds
+    # its seeds 0-2): counted twice, one run would be two seeds and narrow every interval
+    copy = tmp_path / "copy" / "run"
+    shutil.copytree(runset.cli_run, copy)
+    with pytest.raises(RepeatedRunError, match="the same run twice") as exc:
+        load_runs(runset.cli_run, tmp_path / "copy")
+    assert str(runset.cli_run.resolve()) in str(exc.value) and str(copy.resolve()) in str(exc.value)
+    assert "pass the folders so that each run is in one" in str(exc.value)
+    # another seed of the same method is another run
+    cfg = yaml.safe_load((copy / "config.yaml").read_text())
+    cfg["seed"] = int(cfg["seed"]) + 100
+    (copy / "config.yaml").write_text(yaml.safe_dump(cfg))
+    assert len(load_runs(runset.cli_run, tmp_path / "copy")) == 2 * len(load_runs(runset.cli_run))
+    # the report's command says so in one line and writes nothing
+    from terl_ray.analysis import report
+
+    shutil.copytree(runset.cli_run, tmp_path / "copy2" / "run")
+    out = tmp_path / "report"
+    assert report.main([str(runset.cli_run), str(tmp_path / "copy2"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: the same run twice") and "\n" not in err and not out.exists()
 
 
 def test_baseline_layout_without_terl_sections(runset, tmp_path):

@@ -143,6 +143,72 @@ def test_scores_must_be_finite_and_tasks_must_match():
         stats.iqm_ci(np.array([]))
 
 
+# --------------------------------------------------------------------------- the permutation test of P(X > Y)
+
+
+def permutation_p_by_hand(xs_by_task, ys_by_task) -> float:
+    """Every joint relabelling of every task's runs (the observed one included), counted."""
+    def stat(pairs):
+        return abs(sum(p_by_hand(a, b) for a, b in pairs) / len(pairs) - 0.5)
+
+    observed = stat(list(zip(xs_by_task, ys_by_task)))
+    per_task = []
+    for a, b in zip(xs_by_task, ys_by_task):
+        z = list(a) + list(b)
+        splits = []
+        for chosen in itertools.combinations(range(len(z)), len(a)):
+            splits.append(([z[i] for i in chosen], [z[i] for i in range(len(z)) if i not in chosen]))
+        per_task.append(splits)
+    hits = total = 0
+    for combo in itertools.product(*per_task):
+        total += 1
+        hits += stat(list(combo)) >= observed - 1e-12
+    return hits / total
+
+
+@pytest.mark.parametrize("x,y", [([970.0, 2776.0, 857.0], [3364.0, 1054.0, 3611.0]),
+                                 ([1.0, 5.0, 7.0, 9.0], [2.0, 3.0, 4.0, 6.0, 8.0]),
+                                 ([10.0, 11.0], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])])
+def test_permutation_p_of_one_task_is_the_exact_mann_whitney_p(x, y):
+    from scipy.stats import mannwhitneyu
+
+    want = mannwhitneyu(x, y, alternative="two-sided", method="exact").pvalue
+    assert stats.improvement_test([x], [y]) == pytest.approx(want, abs=1e-12)
+    assert stats.improvement_test([x], [y]) == pytest.approx(permutation_p_by_hand([x], [y]), abs=1e-12)
+
+
+def test_permutation_p_over_tasks_relabels_within_each_task_only():
+    # two tasks, ties across arms; 20 x 10 = 200 joint splits: exact, against brute force
+    xs = [[1.0, 2.0, 2.0], [5.0, 7.0]]
+    ys = [[2.0, 3.0, 4.0], [6.0, 6.0, 8.0]]
+    assert stats.improvement_test(xs, ys) == pytest.approx(permutation_p_by_hand(xs, ys), abs=1e-12)
+    # pooling the tasks into one would be another test: a task whose runs all beat the other
+    # task's must not count as evidence (each task keeps its own scores)
+    lo, hi = [[1.0, 2.0, 3.0], [101.0, 102.0, 103.0]], [[1.5, 2.5, 3.5], [100.5, 101.5, 102.5]]
+    assert stats.improvement_test(lo, hi) == pytest.approx(permutation_p_by_hand(lo, hi), abs=1e-12)
+    assert stats.improvement_test(lo, hi) > 0.5
+
+
+def test_permutation_p_by_monte_carlo_beyond_the_exact_limit():
+    from scipy.stats import mannwhitneyu
+
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0.8, 1.0, 8), rng.normal(0.0, 1.0, 8)  # C(16, 8) = 12,870 splits > 10,000
+    want = mannwhitneyu(x, y, alternative="two-sided", method="exact").pvalue
+    got = stats.improvement_test([x], [y])
+    assert got == pytest.approx(want, abs=0.015)  # 10,000 permutations: sd about 0.005
+    assert got == stats.improvement_test([x], [y])  # seeded
+    assert got * (1 + stats.PERMUTATIONS) == pytest.approx(round(got * (1 + stats.PERMUTATIONS)))  # (1 + hits) / (1 + N)
+
+
+def test_permutation_p_of_equal_arms_is_one_and_of_no_runs_nan():
+    assert stats.improvement_test([[1.0, 1.0, 1.0]], [[1.0, 1.0, 1.0]]) == 1.0
+    assert stats.improvement_test([[1.0, 2.0]], [[1.0, 2.0]]) == 1.0
+    assert np.isnan(stats.improvement_test([[]], [[1.0]]))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        stats.improvement_test([[1.0, np.nan]], [[1.0]])
+
+
 # --------------------------------------------------------------------------- power
 
 
@@ -167,6 +233,28 @@ def test_power_by_simulating_t_tests():
     assert stats.t_test_power(d, n) >= 0.8 > stats.t_test_power(d, n - 1)
 
 
+def test_power_with_unequal_arms_by_simulating_t_tests():
+    from scipy.stats import ttest_ind
+
+    d, n, m = 1.2, 7, 12
+    rng = np.random.default_rng(1)
+    sims = 20000
+    a = rng.normal(d, 1.0, size=(sims, n))
+    b = rng.normal(0.0, 1.0, size=(sims, m))
+    hit = float(np.mean(ttest_ind(a, b, axis=1).pvalue < 0.05))
+    assert hit == pytest.approx(stats.t_test_power(d, n, n_y=m), abs=0.015)
+    assert stats.t_test_power(d, n) < stats.t_test_power(d, n, n_y=m) < stats.t_test_power(d, m)
+
+
+def test_seeds_needed_past_the_last_doubling_below_the_limit():
+    # the doubling search passes 65,536 -> 131,072 > n_max: the answer (about 69,770 by the
+    # normal approximation) lies between, below n_max, and must be found, not given up on
+    n = stats.seeds_needed(0.015)
+    assert n is not None and abs(n - math.ceil(n_normal_approx(0.015))) <= 1
+    assert stats.t_test_power(0.015, n) >= 0.8 > stats.t_test_power(0.015, n - 1)
+    assert stats.seeds_needed(0.015, n_max=60_000) is None
+
+
 def test_pooled_sd_by_hand():
     a, b = [1.0, 2.0, 6.0], [10.0, 14.0, 9.0, 11.0]
     va = sum((x - 3.0) ** 2 for x in a) / 2
@@ -183,6 +271,18 @@ def test_anchors_only_at_their_budget():
     assert float(a.normalise(a.random)) == 0.0 and float(a.normalise(2410.0)) == pytest.approx(1.0)
     assert stats.anchor("Hopper-v5", 1_000_000) is None  # no published TD3 number at 1M here
     assert stats.anchor("Pendulum-v1", 300_000) is None
+
+
+def test_a_task_with_runs_of_two_budgets_stays_raw_for_every_run():
+    # normalising the 300k runs and keeping the 1M run raw would put two scales in one IQM
+    scores = pd.DataFrame({"env": ["Hopper-v5"] * 3 + ["Walker2d-v5"] * 2, "variant": "terl",
+                           "score": [2410.0, 17.0, 3500.0, 3335.0, 4.3],
+                           "total_steps": [300_000.0, 300_000.0, 1_000_000.0, 300_000.0, 300_000.0]})
+    fr = stats.normalised_frame(scores)
+    hop, walk = fr[fr["env"] == "Hopper-v5"], fr[fr["env"] == "Walker2d-v5"]
+    assert not hop["normalised"].any() and hop["norm"].tolist() == [2410.0, 17.0, 3500.0]
+    assert walk["normalised"].all() and walk["norm"].tolist() == pytest.approx([1.0, 0.0])
+    assert stats.task_anchor("Hopper-v5", [300_000.0, np.nan]) is None
 
 
 # --------------------------------------------------------------------------- through the report
@@ -339,7 +439,8 @@ def test_the_few_runs_remarks_follow_the_runs_at_hand(handmade, tmp_path):
     # study) must not read as a 3-seed report, and the band's half-width is at n = 10.
     _, rep3, _ = handmade
     md3 = report.render_markdown(rep3, report.FILES)
-    assert "With 3 runs a per-task interval is wide" in md3 and "with 3 runs per arm its CI" in md3
+    assert "with 3 runs a per-task interval is nearly always the range of the runs" in md3
+    assert "Read p, not whether the CI spans 0.5" in md3 and "about 75% of the time at 3 runs" in md3
     assert "at 3 seeds ± 4.30 s / √3 ≈ ± 2.48 s, wide" in md3 and "give the middle" not in md3
     rng = np.random.default_rng(0)
     for algo in ("terl", "td3"):
@@ -347,7 +448,8 @@ def test_the_few_runs_remarks_follow_the_runs_at_hand(handmade, tmp_path):
             f = float(rng.uniform(500, 3000))
             _run(tmp_path, "Hopper-v5", algo, seed, [(100_000, 10.0), (300_000, f)], 300_000)
     md10 = report.render_markdown(report.build(tmp_path, reps=200), report.FILES)
-    assert "With 3 runs" not in md10 and "with 3 runs per arm" not in md10 and "wide, as few" not in md10
+    assert "With 3 runs" not in md10 and "nearly always the range" not in md10 and "wide, as few" not in md10
+    assert "93% at 10" in md10  # the coverage remark stays: 10 runs still cover less than 95%
     # trim_mean(x, 0.25) of 10 drops 2 at each end; t(0.975, 9) = 2.262 (tables), / sqrt(10) = 0.715
     assert "a task's 10 runs give the middle 6" in md10
     assert "at 10 seeds ± 2.26 s / √10 ≈ ± 0.72 s)" in md10
