@@ -44,10 +44,12 @@ import numpy as np
 import pandas as pd
 
 #: Bootstrap replications of every interval (rliable's defaults: 50,000 for an interval,
-#: 2,000 for a performance profile). 1,000 keeps the report at seconds per task; with 3
-#: runs per task a per-task resample takes one of only 10 distinct values, so more
-#: replications barely move its ends (``python -m terl_ray.report --bootstrap-reps N``).
-BOOTSTRAP_REPS = 1000
+#: 2,000 for a performance profile). 1,000 (the default until 2026-12-24) left the ends of a
+#: skewed task's interval at the mercy of the resampling: on the 10-seed study's Hopper-v5
+#: TERL runs (seeds 0-6) the upper end of the IQM's CI was 0.82 at 1,000 and 0.91 at 10,000.
+#: 10,000 costs that report 78 s of CPU instead of 22 s (``python -m terl_ray.report
+#: --bootstrap-reps N``).
+BOOTSTRAP_REPS = 10_000
 
 #: The seed of every bootstrap, so a report regenerates to the same digits.
 BOOTSTRAP_SEED = 0
