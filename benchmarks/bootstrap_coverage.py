@@ -41,16 +41,20 @@ def _resample(x: np.ndarray, reps: int, rng: np.random.Generator) -> np.ndarray:
     return np.take_along_axis(np.broadcast_to(x[:, None, :], (e, reps, n)), idx, axis=2)
 
 
-def coverage(n: int, experiments: int, reps: int, rng: np.random.Generator) -> dict[str, float]:
+def coverage(n: int, experiments: int, reps: int, rng: np.random.Generator, chunk: int = 200) -> dict[str, float]:
     x, y = rng.normal(size=(experiments, n)), rng.normal(size=(experiments, n))
-    iqm = _iqm(_resample(x, reps, rng))
-    lo, hi = np.percentile(iqm, 2.5, axis=1), np.percentile(iqm, 97.5, axis=1)
-    poi = stats._poi(_resample(x, reps, rng), _resample(y, reps, rng))
-    plo, phi = np.percentile(poi, 2.5, axis=1), np.percentile(poi, 97.5, axis=1)
+    covered = excluded = 0
+    for s in range(0, experiments, chunk):  # chunks keep the (chunk, reps, n, n) pair arrays small
+        xs, ys = x[s:s + chunk], y[s:s + chunk]
+        iqm = _iqm(_resample(xs, reps, rng))
+        lo, hi = np.percentile(iqm, 2.5, axis=1), np.percentile(iqm, 97.5, axis=1)
+        covered += int(np.sum((lo <= 0) & (hi >= 0)))
+        poi = stats.pairwise_improvement(_resample(xs, reps, rng), _resample(ys, reps, rng))
+        plo, phi = np.percentile(poi, 2.5, axis=1), np.percentile(poi, 97.5, axis=1)
+        excluded += int(np.sum((plo > 0.5) | (phi < 0.5)))
     tested = min(experiments, 1000)  # the permutation test runs one experiment at a time
     p = np.array([stats.improvement_test([x[i]], [y[i]], permutations=2000, seed=i) for i in range(tested)])
-    return {"iqm_ci_coverage": float(np.mean((lo <= 0) & (hi >= 0))),
-            "poi_ci_excludes_half": float(np.mean((plo > 0.5) | (phi < 0.5))),
+    return {"iqm_ci_coverage": covered / experiments, "poi_ci_excludes_half": excluded / experiments,
             "permutation_rejects": float(np.mean(p <= 0.05)), "tested": tested}
 
 

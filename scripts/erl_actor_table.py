@@ -61,7 +61,7 @@ def main(argv: list[str]) -> int:
         print(f"| {arm} | {len(rs)} | " + " | ".join(cells) + " |")
     names = list(arms)
     if len(names) == 2 and all(len(v) > 1 for v in arms.values()):
-        from terl_ray.analysis.stats import BOOTSTRAP_REPS, improvement_ci, iqm_ci
+        from terl_ray.analysis.stats import BOOTSTRAP_REPS, improvement_ci, improvement_test, iqm_ci
 
         scores = {a: np.array([[r["final"]] for r in arms[a]]) for a in names}
         print()
@@ -71,7 +71,8 @@ def main(argv: list[str]) -> int:
         a, b = sorted(names, key=lambda n: "td3" in n)  # the authors' actor first
         p, lo, hi = improvement_ci(scores[a], scores[b])
         print(f"P({a} > {b}) on the final return: {p:.2f} [{lo:.2f}, {hi:.2f}] "
-              f"(rliable, {BOOTSTRAP_REPS} bootstrap resamples)")
+              f"(rliable, {BOOTSTRAP_REPS} bootstrap resamples); permutation p = "
+              f"{improvement_test(scores[a].T, scores[b].T):.2f}")
     return 0
 
 

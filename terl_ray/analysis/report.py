@@ -235,24 +235,27 @@ LATE_FRACTION = 0.1
 
 
 def late_count(g: pd.DataFrame, fraction: float = LATE_FRACTION) -> int:
-    """How many of one run's last tests its late-training average takes: the tests that cover
-    the last ``fraction`` of its budget, round(fraction x budget / ``test_every``), at least 1
-    (6 at 300,000 steps with a test every 5,000). A fixed count, not a window of steps: a test
-    lands a few hundred steps after its scheduled point (an episode or generation ends
-    first), so a window "t >= last t - fraction x budget" held 6 tests in one run and 7 in
-    another. A run without ``test_every`` (not a run of this project) falls back to that
-    window, the only reading its tests allow."""
+    """How many of one run's last tests its late-training average takes: the tests whose
+    scheduled point (t rounded down to a multiple of ``test_every``) lies in the last
+    ``fraction`` of the steps up to its last test's point, at least 1 (6 at 300,000 steps with
+    a test every 5,000). Not a window of raw steps: a test lands some steps after its point
+    (an episode ends first), so "t >= last t - fraction x budget" held 6 tests in one run and 7
+    in another; and not a fixed count either: a test of the ERL family, one per generation,
+    can stand for several points (its event's ``due_t``), so its last k tests can reach far
+    back. A run without ``test_every`` (not a run of this project) falls back to the window
+    of raw steps, the only reading its tests allow."""
     t = g["t"].to_numpy(float)
     budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
     every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
     if np.isfinite(every) and every > 0:
-        return max(1, int(math.floor(fraction * budget / every + 0.5)))
+        point = np.floor(t / every) * every
+        return max(1, int(np.sum(point > point.max() - fraction * budget + 1e-9)))
     return max(1, int(np.sum(t >= t.max() - fraction * budget)))
 
 
 def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     """One row per run like :func:`final_returns` (its last test's t), but ``return_mean`` is
-    the mean of its last :func:`late_count` tests (those over the last ``fraction`` of its
+    the mean of its last :func:`late_count` tests (those of the last ``fraction`` of its
     budget): a final return less at the mercy of one test (Hopper's tests swing by thousands
     from one to the next). NaN if any of those tests is NaN, as the final return would be."""
     if df.empty:
@@ -740,6 +743,8 @@ def _p_value(p) -> str:
     """'; p = 0.20' for a cell of P(TERL > X) (its permutation test), '' without one."""
     if p is None or pd.isna(p):
         return ""
+    if p < 0.001:
+        return "; p < 0.001"
     return f"; p = {p:.3f}" if p < 0.01 else f"; p = {p:.2f}"
 
 
@@ -786,8 +791,8 @@ def normalisation_lines(st: Statistics) -> list[str]:
         g = fr[fr["env"] == task]
         if g.empty:
             continue
-        budgets = sorted({float(b) for b in g["total_steps"]}, key=lambda b: (np.isnan(b), b))
-        a = stats.task_anchor(task, budgets)
+        budgets = sorted(pd.unique(g["total_steps"].astype(float)), key=lambda b: (np.isnan(b), b))
+        a = stats.task_anchor(task, g["total_steps"].tolist())
         if a is None and len(budgets) > 1:
             out.append(f"{task}: **raw scores** (its runs have different budgets, "
                        f"{', '.join('?' if np.isnan(b) else f'{int(b):,}' for b in budgets)} steps: one scale for all)")
@@ -886,10 +891,24 @@ def _coverage_remark(ns: list[int]) -> str:
     text = ("A percentile-bootstrap interval covers less than its nominal 95% at few runs: for normal "
             "scores a per-task interval of the IQM holds the true IQM about 75% of the time at 3 runs, 91% "
             "at 5 and 93% at 10 (simulated by `python benchmarks/bootstrap_coverage.py`)")
-    if ns[0] <= 3:
-        text += (f"; with {ns[0]} runs a per-task interval is nearly always the range of the runs, lowest to "
-                 "highest (a resample takes the lowest run three times with probability 1/27, more than 2.5%)")
+    n = ns[0]
+    if n == 1:
+        text += "; with 1 run a per-task interval is that run's score, no interval at all"
+    elif n <= 3:
+        text += (f"; with {n} runs a per-task interval is the range of the runs, lowest to highest (a resample "
+                 f"repeats the lowest run {n} times with probability 1/{n ** n}, more than 2.5%)")
     return text + ". "
+
+
+def _smallest_p_remark(ns: list[int]) -> str:
+    """With few runs per arm one task's permutation p has a floor: 2 / C(2n, n)."""
+    if not ns or not 2 <= ns[0] <= 5:
+        return ""
+    n = ns[0]
+    splits = math.comb(2 * n, n)
+    text = (f"With {n} runs against {n} one task's p cannot fall below 2/C({2 * n}, {n}) = {2 / splits:.2g} "
+            f"(the observed split and its mirror are 2 of the {splits:,})")
+    return text + (": no single task can show a difference at the 5% level. " if 2 / splits > 0.05 else ". ")
 
 
 def _runs_per_cell(st: Statistics) -> list[int]:
@@ -915,7 +934,6 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
     """The report's section on the statistics. The remarks on what few runs can show are
     made for the numbers of runs at hand (a 10-seed report must not read as a 3-seed one)."""
     ns = _runs_per_cell(st)
-    few = bool(ns) and ns[0] <= 3
     here = ", ".join(f"{n} runs give the middle {_iqm_kept(n)}" for n in ns) if set(ns) - {3} else ""
     from importlib import metadata
 
@@ -956,7 +974,8 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
                "excludes 0.5 more often than 5% of the time when the arms do not differ (in 19% of tasks "
                "at 3 runs per arm, 9% at 5, 6% at 10, for normal scores; the test rejects at most 5%: "
                "`benchmarks/bootstrap_coverage.py`). "
-               f"CSV: [{files['poi_csv']}]({files['poi_csv']}).\n")
+               + _smallest_p_remark(ns)
+               + f"CSV: [{files['poi_csv']}]({files['poi_csv']}).\n")
     out.append(improvement_markdown(st))
     if not st.power.empty:
         out.append("### Power\n")
@@ -1189,7 +1208,8 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     elif len(windows):
         lo, hi = int(windows.min()), int(windows.max())
         late_md += (f"\nEach run's average holds its last {lo} tests.\n" if lo == hi else
-                    f"\nA run's average holds its last {lo} to {hi} tests (budgets or test intervals differ).\n")
+                    f"\nA run's average holds from {lo} to {hi} of its last tests (a test that stands for several "
+                    "scheduled points counts once; other budgets or test intervals; a run short of its budget).\n")
     # ----- statistics
     st = statistics(df, reps, seed)
     fig_int, fig_prof = figure_intervals(st), figure_profiles(st)
@@ -1340,9 +1360,9 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
         out.append("### Late-training average\n")
         out.append(f"The same (mean ± sample std (n − 1), {n_phrase(rep.late)}), but each run counts with the "
                    f"mean of its tests over the last {LATE_FRACTION:.0%} of its budget, so that one test's swing weighs "
-                   f"less: a fixed count of its last tests, round({LATE_FRACTION:g} x budget / test interval), not "
-                   "a window of steps (a test lands some steps after its scheduled point, so a window would hold "
-                   "one test more in some runs than in others). "
+                   "less: the tests whose scheduled point (t rounded down to a multiple of the test interval) "
+                   f"lies in the last {LATE_FRACTION:.0%}, not a window of raw steps (a test lands some steps after "
+                   "its point, so such a window would hold one test more in some runs than in others). "
                    f"CSV: [{files['late_csv']}]({files['late_csv']}).\n")
         out.append(rep.late_md)
     out.append("### In the paper's layout\n")

@@ -355,7 +355,7 @@ def load_runs(*paths: str | Path) -> pd.DataFrame:
     """Every test of every run under ``paths`` (run or experiment folders), as one frame.
 
     A folder reached twice (e.g. a run and the experiment holding it) counts once; the same
-    run in two folders (variant, task, seed and budget alike) raises :class:`RepeatedRunError`.
+    run in two folders (their config.yaml alike) raises :class:`RepeatedRunError`.
     Raises :class:`NoRunsError` when a path holds no run, or no run has a test yet.
     """
     dirs = _run_dirs(paths)
@@ -371,21 +371,40 @@ def load_runs(*paths: str | Path) -> pd.DataFrame:
     return df[COLUMNS]
 
 
+#: config.yaml fields that say how a run was hosted, not what it computed: two runs alike in
+#: everything else are the same run (:func:`load_runs` refuses the pair).
+HOSTING_FIELDS = ("checkpoint_every", "keep_checkpoints", "resources", "out")
+
+
+def _config_fingerprint(run_dir: str) -> str:
+    cfg = _read_yaml(Path(run_dir) / "config.yaml")
+    return json.dumps({k: v for k, v in cfg.items() if k not in HOSTING_FIELDS}, sort_keys=True, default=str)
+
+
 def _refuse_repeated_runs(df: pd.DataFrame) -> None:
-    """A run counted twice would count as two seeds: the same method, task, seed and budget in
-    two folders (a results folder and a copy of it, a run and its re-run) is refused."""
-    runs = df.drop_duplicates(["run_dir", "variant"])
-    key = ["variant", "env", "seed", "total_steps"]
-    rep = runs[runs.duplicated(key, keep=False)]
+    """A run counted twice would count as two seeds: two folders whose config.yaml agree in
+    everything but :data:`HOSTING_FIELDS` (the same method, settings, task, seed and budget:
+    a results folder and a copy of it, a run and its re-run) are refused. Runs with no seed
+    on record are not compared; runs of different settings under one label (e.g. ERL with
+    two actor sizes) are other runs and pass."""
+    runs = df.drop_duplicates("run_dir")
+    runs = runs[runs["seed"].notna()]
+    if len(runs) < 2:
+        return
+    runs = runs.assign(fingerprint=[_config_fingerprint(d) for d in runs["run_dir"]])
+    rep = runs[runs.duplicated("fingerprint", keep=False)]
     if rep.empty:
         return
-    (variant, env, seed, budget), g = next(iter(rep.groupby(key, dropna=False, sort=False)))
-    where = " and ".join(g["run_dir"].tolist())
-    steps = "" if pd.isna(budget) else f", {int(budget):,} steps"
-    more = rep.groupby(key, dropna=False).ngroups - 1
-    raise RepeatedRunError(f"the same run twice: {env} {variant} seed {seed}{steps}, in {where}"
-                     + (f" (and {more} more such)" if more else "")
-                     + ": a copy would count as a second seed; pass the folders so that each run is in one")
+    groups = list(rep.groupby("fingerprint", sort=False))
+    g = groups[0][1]
+    r = g.iloc[0]
+    steps = "" if pd.isna(r["total_steps"]) else f", {int(r['total_steps']):,} steps"
+    more = len(groups) - 1
+    raise RepeatedRunError(f"the same run twice: {r['env']} {r['algorithm']} seed {r['seed']}{steps}, in "
+                           + " and ".join(g["run_dir"].tolist())
+                           + (f" (and {more} more such)" if more else "")
+                           + " (their config.yaml agree): a copy would count as a second seed; pass the "
+                           "folders so that each run is in one")
 
 
 def final_returns(df: pd.DataFrame) -> pd.DataFrame:

@@ -252,7 +252,7 @@ def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, see
     return _MEMO[key]
 
 
-def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def pairwise_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """P(X > Y) of the last two axes' runs, a tie counting 1/2 (the Mann-Whitney U / (n_x n_y)),
     over any leading axes: x (..., n_x), y (..., n_y) -> (...)."""
     gt = x[..., :, None] > y[..., None, :]
@@ -275,7 +275,7 @@ def improvement_test(xs: Sequence[Sequence[float]], ys: Sequence[Sequence[float]
         return float("nan")
     if not all(np.isfinite(a).all() and np.isfinite(b).all() for a, b in tasks):
         raise ValueError("scores hold NaN or inf: every run needs a finite score")
-    observed = abs(np.mean([_poi(a, b) for a, b in tasks]) - 0.5)
+    observed = abs(np.mean([pairwise_improvement(a, b) for a, b in tasks]) - 0.5)
     splits = [math.comb(len(a) + len(b), len(a)) for a, b in tasks]
     tol = 1e-12
     if math.prod(splits) <= permutations:  # exact: the distribution of the mean over tasks
@@ -286,7 +286,7 @@ def improvement_test(xs: Sequence[Sequence[float]], ys: Sequence[Sequence[float]
             for chosen in itertools.combinations(range(len(z)), na):
                 mask = np.zeros(len(z), bool)
                 mask[list(chosen)] = True
-                per.append(_poi(z[mask], z[~mask]))
+                per.append(pairwise_improvement(z[mask], z[~mask]))
             total = np.add.outer(total, np.asarray(per)).ravel()
         return float(np.mean(np.abs(total / len(tasks) - 0.5) >= observed - tol))
     rng = np.random.default_rng(seed)
@@ -294,7 +294,7 @@ def improvement_test(xs: Sequence[Sequence[float]], ys: Sequence[Sequence[float]
     for a, b in tasks:
         z = np.concatenate([a, b])
         shuffled = rng.permuted(np.broadcast_to(z, (permutations, len(z))), axis=1)
-        total += _poi(shuffled[:, :len(a)], shuffled[:, len(a):])
+        total += pairwise_improvement(shuffled[:, :len(a)], shuffled[:, len(a):])
     hits = int(np.sum(np.abs(total / len(tasks) - 0.5) >= observed - tol))
     return (1 + hits) / (1 + permutations)
 

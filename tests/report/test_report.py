@@ -100,8 +100,9 @@ def test_late_table_equals_an_independent_computation(full_report, runset):
     for rd in ind.run_dirs(runset.root):
         cfg = ind.config(rd)
         rows = ind.tests(rd)
-        k = max(1, round(0.1 * cfg["total_steps"] / cfg["terl"]["test_every"]))
-        window = [r["return_mean"] for r in sorted(rows, key=lambda r: r["t"])][-k:]
+        every = cfg["terl"]["test_every"]
+        last_point = max(r["t"] for r in rows) // every * every
+        window = [r["return_mean"] for r in rows if r["t"] // every * every > last_point - 0.1 * cfg["total_steps"]]
         groups.setdefault((cfg["env"], ind.variant(cfg)), []).append(sum(window) / len(window))
     csv = pd.read_csv(full_report / "table2_late.csv")
     assert set(zip(csv["env"], csv["variant"])) == {k for k in groups if k[1] in ("terl", "td3")}
@@ -136,6 +137,19 @@ def test_late_average_takes_the_same_number_of_tests_when_tests_land_late():
     df = pd.concat([a, b]).assign(env="E", variant="td3", algorithm="td3", total_steps=1000.0, test_every=100.0)
     assert report.late_window_sizes(df, 0.2).tolist() == [2, 2]
     assert report.late_returns(df, 0.2)["return_mean"].tolist() == [2.5, 2.5]
+
+
+def test_a_test_that_stands_for_several_points_counts_once():
+    # An ERL-family run tests once per generation: its test at 83,214 stands for 70k, 75k and
+    # 80k, the one at 100,523 for 85k-100k. The last 10% of 100,000 steps is the points past
+    # 90k: only the last test, where "the last round(0.1 x 100k / 5k) = 2 tests" would reach
+    # back to 70k.
+    df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "erl", "algorithm": "erl", "seed": 0,
+                       "t": [40_117, 61_530, 83_214, 100_523], "return_mean": [1.0, 2.0, 4.0, 8.0],
+                       "total_steps": 100_000.0, "test_every": 5_000.0})
+    assert report.late_window_sizes(df).tolist() == [1]
+    assert report.late_returns(df)["return_mean"].tolist() == [8.0]
+    assert report.late_returns(df, 0.3)["return_mean"].tolist() == [6.0]  # points past 70k: 83,214 (80k) and the last
 
 
 def test_a_non_finite_test_in_the_late_window_makes_the_late_average_nan():

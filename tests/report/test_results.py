@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -122,8 +123,23 @@ def test_the_same_run_in_two_folders_is_refused(runset, tmp_path, capsys):
         load_runs(runset.cli_run, tmp_path / "copy")
     assert str(runset.cli_run.resolve()) in str(exc.value) and str(copy.resolve()) in str(exc.value)
     assert "pass the folders so that each run is in one" in str(exc.value)
-    # another seed of the same method is another run
+    # how it was hosted does not make it another run; another setting under the same label does
     cfg = yaml.safe_load((copy / "config.yaml").read_text())
+    (copy / "config.yaml").write_text(yaml.safe_dump({**cfg, "checkpoint_every": 123, "resources": {"x": 1}}))
+    with pytest.raises(RepeatedRunError):
+        load_runs(runset.cli_run, tmp_path / "copy")
+    (copy / "config.yaml").write_text(yaml.safe_dump({**cfg, "terl": {**cfg["terl"], "sigma": 0.05}}))
+    assert len(load_runs(runset.cli_run, tmp_path / "copy")) == 2 * len(load_runs(runset.cli_run))
+    # runs with no seed on record are not compared
+    (copy / "config.yaml").write_text(yaml.safe_dump({k: v for k, v in cfg.items() if k != "seed"}))
+    if (copy / "summary.json").exists():
+        summary = json.loads((copy / "summary.json").read_text())
+        (copy / "summary.json").write_text(json.dumps({k: v for k, v in summary.items() if k != "seed"}))
+    shutil.copytree(copy, tmp_path / "copy" / "run2")
+    assert load_runs(tmp_path / "copy")["seed"].isna().all()
+    assert len(load_runs(tmp_path / "copy")) == 2 * len(load_runs(runset.cli_run))
+    shutil.rmtree(tmp_path / "copy" / "run2")
+    # another seed of the same method is another run
     cfg["seed"] = int(cfg["seed"]) + 100
     (copy / "config.yaml").write_text(yaml.safe_dump(cfg))
     assert len(load_runs(runset.cli_run, tmp_path / "copy")) == 2 * len(load_runs(runset.cli_run))

@@ -201,6 +201,18 @@ def test_permutation_p_by_monte_carlo_beyond_the_exact_limit():
     assert got * (1 + stats.PERMUTATIONS) == pytest.approx(round(got * (1 + stats.PERMUTATIONS)))  # (1 + hits) / (1 + N)
 
 
+def test_permutation_p_over_tasks_by_monte_carlo_against_brute_force():
+    # two tasks of 4 against 4: 70 x 70 = 4,900 joint splits; with 4,000 permutations the
+    # Monte Carlo path runs, and must combine the tasks as the exact one does
+    xs = [[3.0, 5.0, 6.0, 9.0], [1.0, 2.5, 4.0, 8.0]]
+    ys = [[1.0, 2.0, 4.0, 4.5], [0.5, 1.5, 2.0, 3.0]]
+    want = permutation_p_by_hand(xs, ys)
+    got = stats.improvement_test(xs, ys, permutations=4000)
+    assert got == pytest.approx(want, abs=0.02)  # sd of 4,000 draws about 0.004 here
+    assert got * 4001 == pytest.approx(round(got * 4001))  # (1 + hits) / (1 + N): the Monte Carlo path ran
+    assert stats.improvement_test(xs, ys) == pytest.approx(want, abs=1e-12)  # 4,900 <= 10,000: exact
+
+
 def test_permutation_p_of_equal_arms_is_one_and_of_no_runs_nan():
     assert stats.improvement_test([[1.0, 1.0, 1.0]], [[1.0, 1.0, 1.0]]) == 1.0
     assert stats.improvement_test([[1.0, 2.0]], [[1.0, 2.0]]) == 1.0
@@ -350,6 +362,27 @@ def test_report_iqm_and_poi_on_handmade_runs(handmade):
         assert r["x"] == "terl" and r["p"] == pytest.approx(want)
     r = poi[(poi["statistic"] == "final") & (poi["task"] == stats.ALL_TASKS)].iloc[0]
     assert r["p"] == pytest.approx(np.mean(per_task)) and r["ci_low"] <= r["p"] <= r["ci_high"]
+    # the permutation p-values, per task and over both, by brute force; and in the markdown cells
+    md = report.render_markdown(rep, report.FILES)
+    for env in FINALS:
+        want = permutation_p_by_hand([FINALS[env]["terl"]], [FINALS[env]["td3"]])
+        r = poi[(poi["statistic"] == "final") & (poi["task"] == env)].iloc[0]
+        assert r["p_value"] == pytest.approx(want)
+    both = permutation_p_by_hand([FINALS[e]["terl"] for e in FINALS], [FINALS[e]["td3"] for e in FINALS])
+    r = poi[(poi["statistic"] == "final") & (poi["task"] == stats.ALL_TASKS)].iloc[0]
+    assert r["p_value"] == pytest.approx(both)
+    assert f"{r['p']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}]; p = {both:.2f} |" in md
+    # 3 runs against 3: no task can reach p < 0.1, and the report says so
+    assert "cannot fall below 2/C(6, 3) = 0.1" in md and "no single task can show a difference" in md
+    # the late window of these runs (no test_every on record: tests at 280k and 300k)
+    assert "Each run's average holds its last 2 tests." in rep.late_md
+
+
+def test_the_coverage_remark_at_one_and_two_runs():
+    assert "with 1 run a per-task interval is that run's score" in report._coverage_remark([1])
+    assert "probability 1/4" in report._coverage_remark([2])
+    assert "probability 1/27" in report._coverage_remark([3])
+    assert "range of the runs" not in report._coverage_remark([5]) and report._coverage_remark([11]) == ""
 
 
 def test_report_power_on_handmade_runs(handmade):
@@ -439,7 +472,7 @@ def test_the_few_runs_remarks_follow_the_runs_at_hand(handmade, tmp_path):
     # study) must not read as a 3-seed report, and the band's half-width is at n = 10.
     _, rep3, _ = handmade
     md3 = report.render_markdown(rep3, report.FILES)
-    assert "with 3 runs a per-task interval is nearly always the range of the runs" in md3
+    assert "with 3 runs a per-task interval is the range of the runs" in md3
     assert "Read p, not whether the CI spans 0.5" in md3 and "about 75% of the time at 3 runs" in md3
     assert "at 3 seeds ± 4.30 s / √3 ≈ ± 2.48 s, wide" in md3 and "give the middle" not in md3
     rng = np.random.default_rng(0)
@@ -448,7 +481,7 @@ def test_the_few_runs_remarks_follow_the_runs_at_hand(handmade, tmp_path):
             f = float(rng.uniform(500, 3000))
             _run(tmp_path, "Hopper-v5", algo, seed, [(100_000, 10.0), (300_000, f)], 300_000)
     md10 = report.render_markdown(report.build(tmp_path, reps=200), report.FILES)
-    assert "With 3 runs" not in md10 and "nearly always the range" not in md10 and "wide, as few" not in md10
+    assert "With 3 runs" not in md10 and "range of the runs" not in md10 and "wide, as few" not in md10
     assert "93% at 10" in md10  # the coverage remark stays: 10 runs still cover less than 95%
     # trim_mean(x, 0.25) of 10 drops 2 at each end; t(0.975, 9) = 2.262 (tables), / sqrt(10) = 0.715
     assert "a task's 10 runs give the middle 6" in md10
