@@ -695,7 +695,8 @@ def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = s
     if dropped:
         notes.append("left out of the statistics, their score not finite: " + ", ".join(dropped))
     if "terl" in variants:
-        poi = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps, seed)
+        poi, poi_notes = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps, seed)
+        notes += poi_notes
     else:
         poi = pd.DataFrame(columns=stats.POI_COLUMNS)
         notes.append("no TERL runs: no probability of improvement P(TERL > X)")

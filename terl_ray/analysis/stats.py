@@ -556,11 +556,12 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
 
 
 def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[str], tasks: Sequence[str],
-                      reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
+                      reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> tuple[pd.DataFrame, list[str]]:
     """P(x > y), its interval and its permutation p-value (:func:`improvement_test`) per
-    statistic, task and y in ``others``, then over every task where both ran with the same
-    number of runs per task (:data:`ALL_TASKS`)."""
-    rows = []
+    statistic, task and y in ``others``, then over the tasks where both ran (:data:`ALL_TASKS`)
+    when each has the same number of runs on every one of them. Returns (table, notes): a
+    note for each y whose all-tasks row is left out because its run counts differ."""
+    rows, notes = [], []
     for stat, fr in frames.items():
         for y in others:
             both = []
@@ -578,12 +579,18 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
                 continue
             mx, my = task_matrix(fr, x, both, "score"), task_matrix(fr, y, both, "score")
             if mx is None or my is None:
+                if stat == next(iter(frames)):
+                    counts = "; ".join(
+                        f"{v}: " + ", ".join(f"{t} {int(((fr['env'] == t) & (fr['variant'] == v)).sum())}" for t in both)
+                        for v in (x, y))
+                    notes.append(f"P({x} > {y}) over all tasks: not computed, the runs per task differ ({counts}); "
+                                 "it needs the same number of runs of each on every task")
                 continue
             p, lo, hi = improvement_ci(mx, my, reps, seed)
             rows.append({"statistic": stat, "task": ALL_TASKS, "x": x, "y": y, "n_tasks": len(both),
                          "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi,
                          "p_value": improvement_test(mx.T, my.T, seed=seed)})
-    return pd.DataFrame(rows, columns=POI_COLUMNS)
+    return pd.DataFrame(rows, columns=POI_COLUMNS), notes
 
 
 def power_table(frames: dict[str, pd.DataFrame], tasks: Sequence[str], x: str = "terl", y: str = "td3",

@@ -378,6 +378,30 @@ def test_report_iqm_and_poi_on_handmade_runs(handmade):
     assert "Each run's average holds its last 2 tests." in rep.late_md
 
 
+def test_unequal_run_counts_leave_out_the_all_tasks_p_and_say_why(tmp_path):
+    # TD3 has 3 runs on Hopper and 2 on Walker2d: the all-tasks P(TERL > TD3) needs a runs x
+    # tasks matrix of each arm, so it is not computed, and the report's notes name the counts
+    for env, by_algo in FINALS.items():
+        for algo, finals in by_algo.items():
+            keep = finals[:2] if (env, algo) == ("Walker2d-v5", "td3") else finals
+            for seed, f in enumerate(keep):
+                _run(tmp_path, env, algo, seed, [(100_000, 10.0), (300_000, f)], 300_000)
+    st = report.statistics(load_runs(tmp_path), reps=200)
+    poi = st.improvement
+    assert set(poi["task"]) == {"Hopper-v5", "Walker2d-v5"}  # no all-tasks row
+    r = poi[(poi["statistic"] == "final") & (poi["task"] == "Walker2d-v5")].iloc[0]
+    assert (r["n_x"], r["n_y"]) == (3, 2)
+    assert r["p"] == pytest.approx(p_by_hand(FINALS["Walker2d-v5"]["terl"], FINALS["Walker2d-v5"]["td3"][:2]))
+    said = [n for n in st.notes if n.startswith("P(terl > td3) over all tasks: not computed")]
+    assert len(said) == 1  # once, not once per statistic
+    assert "terl: Hopper-v5 3, Walker2d-v5 3; td3: Hopper-v5 3, Walker2d-v5 2" in said[0]
+    # with the counts equal again the row is there and the note is not
+    _run(tmp_path, "Walker2d-v5", "td3", 2, [(100_000, 10.0), (300_000, 3600.0)], 300_000)
+    st = report.statistics(load_runs(tmp_path), reps=200)
+    assert (st.improvement["task"] == stats.ALL_TASKS).sum() == 2  # final and late
+    assert not [n for n in st.notes if "over all tasks: not computed" in n]
+
+
 def test_the_coverage_remark_at_one_and_two_runs():
     assert "with 1 run a per-task interval is that run's score" in report._coverage_remark([1])
     assert "probability 1/4" in report._coverage_remark([2])
