@@ -70,7 +70,7 @@ from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_s
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, to_parquet
+from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, pooled_settings, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -1170,6 +1170,11 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
     if table.empty:
         notes["table"].append("no runs of the compared algorithms (only ablation variants): Table 2 is empty")
     notes["table"] += schedule_notes(runs)
+    for arm in pooled_settings(df):
+        what = "; ".join(f"{k}: {', '.join(v)}" for k, v in arm["settings"].items())
+        notes["table"].append(f"{arm['env']}: the {arm['n_runs']} runs of {label(arm['variant'])} differ in settings "
+                              f"beyond the seed ({what}), yet every table pools them as one arm: report them "
+                              "apart to compare them")
     if (df["variant"].map(is_biased)).any():
         notes["table"].append("ERL-Re2 tests its champion and its RL agent at every test point; its authors report "
                               "the better of the two, a max over two noisy tests, biased upward. Both are shown as "

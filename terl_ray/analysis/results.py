@@ -407,6 +407,54 @@ def _refuse_repeated_runs(df: pd.DataFrame) -> None:
                            "folders so that each run is in one")
 
 
+def _flat(cfg: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in cfg.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+#: config.yaml fields that differ between the runs of one arm by design (the seed), or that
+#: the report notes on its own (the budget), besides :data:`HOSTING_FIELDS`.
+ARM_FIELDS = ("seed", "total_steps")
+
+
+def pooled_settings(df: pd.DataFrame) -> list[dict[str, Any]]:
+    """The arms (env, variant) whose runs differ in a setting beyond the seed, the budget and
+    :data:`HOSTING_FIELDS` (e.g. ERL runs with two actor sizes from two folders): the report
+    pools them as seeds of one arm, so it says so. A setting counts where every run of the
+    arm has it on record (a section that a later version added to config.yaml is no
+    difference). One dict per such arm: env, variant, n_runs, settings (field -> its values)."""
+    runs = df.drop_duplicates(["run_dir", "variant"])[["env", "variant", "run_dir"]]
+    cache: dict[str, dict[str, Any]] = {}
+    out = []
+    for (env, variant), g in runs.groupby(["env", "variant"], sort=False):
+        if len(g) < 2:
+            continue
+        cfgs = []
+        for d in g["run_dir"]:
+            if d not in cache:
+                try:
+                    flat = _flat(_read_yaml(Path(d) / "config.yaml"))
+                except ValueError:  # a frame built by hand, its folders gone: nothing on record
+                    flat = {}
+                cache[d] = {k: v for k, v in flat.items()
+                            if k.split(".")[0] not in HOSTING_FIELDS and k not in ARM_FIELDS}
+            cfgs.append(cache[d])
+        shared = set.intersection(*(set(c) for c in cfgs))
+        diff = {}
+        for k in sorted(shared):
+            vals = {json.dumps(c[k], sort_keys=True, default=str) for c in cfgs}
+            if len(vals) > 1:
+                diff[k] = sorted(vals)
+        if diff:
+            out.append({"env": env, "variant": variant, "n_runs": len(g), "settings": diff})
+    return out
+
+
 def final_returns(df: pd.DataFrame) -> pd.DataFrame:
     """The last test (largest t) of each run: one row per ``run_dir`` and variant (a run
     that tests two actors, like ERL-Re2, is one series per actor: :func:`split_actors`)."""
@@ -438,6 +486,7 @@ __all__ = [
     "list_runs",
     "load_run",
     "load_runs",
+    "pooled_settings",
     "run_info",
     "split_actors",
     "actors_of_tests",

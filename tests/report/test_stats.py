@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from terl_ray.analysis import report, stats
-from terl_ray.analysis.results import load_runs
+from terl_ray.analysis.results import load_runs, pooled_settings
 
 # --------------------------------------------------------------------------- by hand
 
@@ -483,6 +483,22 @@ def test_erl_re2_champion_and_rl_agent_are_two_rows(tmp_path):
     row = [c.strip() for c in rep.table_md.splitlines()[2].strip("|").split("|")]
     assert row[2].startswith("**") and "**" not in row[3]  # the RL agent is best here; the biased row never bold
     assert "erl-re2/best-of-two" not in set(rep.stats.iqm["variant"])  # nor in the statistics
+
+
+def test_an_arm_pooling_runs_of_two_settings_is_named(tmp_path):
+    root = tmp_path / "runs"
+    for s in range(4):  # ERL seeds 0-1 with the authors' actor, 2-3 with TD3's: one label, two settings
+        _run(root, "Pendulum-v1", "erl", s, [(10_000, -300.0 - s)], 10_000,
+             {"erl": {"actor": "authors" if s < 2 else "td3", "pop_size": 5}})
+    for s in range(3):  # TD3: hosting fields differ, and one run has a section the others lack: one setting
+        _run(root, "Pendulum-v1", "td3", s, [(10_000, -200.0 - s)], 10_000,
+             {"out": f"/somewhere/{s}", "checkpoint_every": 1000 * (s + 1), "resources": {"num_cpus": s + 1},
+              **({"cemrl": {"pop_size": 10}} if s == 0 else {})})
+    got = pooled_settings(load_runs(root))
+    assert got == [{"env": "Pendulum-v1", "variant": "erl", "n_runs": 4, "settings": {"erl.actor": ['"authors"', '"td3"']}}]
+    notes = report.build(root, reps=20).notes["table"]
+    said = [n for n in notes if "differ in settings beyond the seed" in n]
+    assert len(said) == 1 and said[0].startswith("Pendulum-v1: the 4 runs of ERL (TD3) differ") and '"authors", "td3"' in said[0]
 
 
 def test_cli_rejects_a_bad_bootstrap_count(tmp_path, capsys):
