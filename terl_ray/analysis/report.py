@@ -651,7 +651,7 @@ def figure_exploration_stage(df: pd.DataFrame):
 
 
 #: The two scores of a run that the statistics read (both in Table 2 too).
-STATISTICS = {"final": "final return", "late": "late-training average"}
+STATISTICS = stats.STATISTIC_NAMES
 
 
 @dataclass
@@ -1171,10 +1171,11 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
         notes["table"].append("no runs of the compared algorithms (only ablation variants): Table 2 is empty")
     notes["table"] += schedule_notes(runs)
     for arm in pooled_settings(df):
-        what = "; ".join(f"{k}: {', '.join(v)}" for k, v in arm["settings"].items())
-        notes["table"].append(f"{arm['env']}: the {arm['n_runs']} runs of {label(arm['variant'])} differ in settings "
-                              f"beyond the seed ({what}), yet every table pools them as one arm: report them "
-                              "apart to compare them")
+        what = "; ".join(f"{k} " + ", ".join(f"{v} in {n}" for v, n in vals.items())
+                         for k, vals in arm["settings"].items())
+        notes["table"].append(f"{arm['env']}: {label(arm['variant'])} pools {arm['n_runs']} runs of different settings "
+                              f"({what}) as the seeds of one arm in every table and statistic: report their folders "
+                              "apart to compare the settings")
     if (df["variant"].map(is_biased)).any():
         notes["table"].append("ERL-Re2 tests its champion and its RL agent at every test point; its authors report "
                               "the better of the two, a max over two noisy tests, biased upward. Both are shown as "

@@ -417,18 +417,49 @@ def _flat(cfg: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-#: config.yaml fields that differ between the runs of one arm by design (the seed), or that
-#: the report notes on its own (the budget), besides :data:`HOSTING_FIELDS`.
-ARM_FIELDS = ("seed", "total_steps")
+#: config.yaml fields that differ between the runs of one arm by design (the seed), that the
+#: report notes on its own (the budget), or that say where and how fast a run computed, not
+#: what (the device, threads, CUDA graphs: the same maths), besides :data:`HOSTING_FIELDS`.
+ARM_FIELDS = ("seed", "total_steps", "td3.device", "td3.torch_threads", "td3.cuda_graphs", "rllib.cpus_per_env_runner",
+              "rllib.cpus_per_learner", "rllib.gpus_per_learner", "rllib.cpus_main", "rllib.torch_threads")
+
+
+def _arm_settings(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a run's config that decide what it computes: the top-level ones, the
+    TD3 learner's, TERL's (its tests, the others' protocol too), PSO's for TERL, and the
+    method's own section; every other method's section is ignored (each config records them
+    all). A method the registry does not know keeps every section."""
+    from terl_ray.algorithms import registry
+
+    algo = str(cfg.get("algo", ""))
+    m = registry.METHODS.get(algo)
+    keep = None if m is None else {"td3", "terl", m.section} | ({"pso"} if algo == "terl" else set())
+    flat = {}
+    for k, v in cfg.items():
+        if k in HOSTING_FIELDS:
+            continue
+        if isinstance(v, dict):
+            if keep is None or k in keep:
+                flat.update({kk: vv for kk, vv in _flat(v, f"{k}.").items()})
+        else:
+            flat[k] = v
+    return {k: v for k, v in flat.items() if k not in ARM_FIELDS}
+
+
+def _value_order(text: str) -> tuple:
+    v = json.loads(text)
+    return (0, v, "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0, text)
 
 
 def pooled_settings(df: pd.DataFrame) -> list[dict[str, Any]]:
-    """The arms (env, variant) whose runs differ in a setting beyond the seed, the budget and
-    :data:`HOSTING_FIELDS` (e.g. ERL runs with two actor sizes from two folders): the report
-    pools them as seeds of one arm, so it says so. A setting counts where every run of the
-    arm has it on record (a section that a later version added to config.yaml is no
-    difference). One dict per such arm: env, variant, n_runs, settings (field -> its values)."""
-    runs = df.drop_duplicates(["run_dir", "variant"])[["env", "variant", "run_dir"]]
+    """The arms (env, variant) whose runs differ in a setting (:func:`_arm_settings`, less
+    :data:`ARM_FIELDS`), e.g. ERL runs of two actor sizes from two folders: the report pools
+    them as seeds of one arm, so it says so. A field is compared among the runs that record
+    it (one that a later version added to config.yaml is no difference). The series of one
+    run (ERL-Re2's champion and RL agent) count as one arm. One dict per such arm: env,
+    variant, n_runs, settings (field -> {value as JSON: runs holding it})."""
+    runs = df[["env", "variant", "run_dir"]].assign(variant=df["variant"].astype(str).str.split("/").str[0])
+    runs = runs.drop_duplicates(["run_dir", "variant"])
     cache: dict[str, dict[str, Any]] = {}
     out = []
     for (env, variant), g in runs.groupby(["env", "variant"], sort=False):
@@ -438,18 +469,15 @@ def pooled_settings(df: pd.DataFrame) -> list[dict[str, Any]]:
         for d in g["run_dir"]:
             if d not in cache:
                 try:
-                    flat = _flat(_read_yaml(Path(d) / "config.yaml"))
+                    cache[d] = _arm_settings(_read_yaml(Path(d) / "config.yaml"))
                 except ValueError:  # a frame built by hand, its folders gone: nothing on record
-                    flat = {}
-                cache[d] = {k: v for k, v in flat.items()
-                            if k.split(".")[0] not in HOSTING_FIELDS and k not in ARM_FIELDS}
+                    cache[d] = {}
             cfgs.append(cache[d])
-        shared = set.intersection(*(set(c) for c in cfgs))
         diff = {}
-        for k in sorted(shared):
-            vals = {json.dumps(c[k], sort_keys=True, default=str) for c in cfgs}
-            if len(vals) > 1:
-                diff[k] = sorted(vals)
+        for k in sorted(set().union(*cfgs)):
+            held = [json.dumps(c[k], sort_keys=True, default=str) for c in cfgs if k in c]
+            if len(set(held)) > 1:
+                diff[k] = {v: held.count(v) for v in sorted(set(held), key=_value_order)}
         if diff:
             out.append({"env": env, "variant": variant, "n_runs": len(g), "settings": diff})
     return out

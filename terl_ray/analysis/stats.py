@@ -524,7 +524,7 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
     """IQM and its interval per statistic ('final', 'late'), task and variant, then over the
     normalised tasks (:data:`ALL_TASKS`) for every variant run on all of them. ``frames``:
     statistic -> score frame (with ``short`` per run). Returns (table, notes)."""
-    rows, notes = [], []
+    rows, missing = [], {}
     for stat, raw in frames.items():
         fr = normalised_frame(raw)
         for task in tasks:
@@ -543,16 +543,28 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
         for v in variants:
             m = task_matrix(fr, v, normed)
             if m is None:
-                if not fr[fr["variant"] == v].empty and stat == next(iter(frames)):
-                    notes.append(f"{v}: not in the aggregate (it needs the same number of runs on every "
-                                 f"normalised task: {', '.join(normed)})")
+                if not fr[fr["variant"] == v].empty:
+                    missing.setdefault(v, ([], normed))[0].append(stat)
                 continue
             point, lo, hi = iqm_ci(m, reps, seed)
             sub = fr[(fr["variant"] == v) & fr["env"].isin(normed)]
             rows.append({"statistic": stat, "task": ALL_TASKS, "variant": v, "normalised": True, "n_runs": m.size,
                          "iqm": point, "ci_low": lo, "ci_high": hi, "mean": float(m.mean()),
                          "short_runs": int(sub["short"].sum()), "anchor": f"over {', '.join(normed)}"})
+    notes = [f"{v}: not in the aggregate{_which(stats_, frames)} (it needs the same number of runs on every "
+             f"normalised task: {', '.join(normed)})" for v, (stats_, normed) in missing.items()]
     return pd.DataFrame(rows, columns=STAT_COLUMNS), notes
+
+
+#: The statistics of the report's frames, as its tables name them.
+STATISTIC_NAMES = {"final": "final return", "late": "late-training average"}
+
+
+def _which(stats_: Sequence[str], frames: dict) -> str:
+    """'' when a note holds for every statistic of ``frames``, else ' (final return)' etc."""
+    if set(stats_) == set(frames):
+        return ""
+    return " of the " + " and the ".join(STATISTIC_NAMES.get(k, k) for k in stats_)
 
 
 def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[str], tasks: Sequence[str],
@@ -561,7 +573,7 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
     statistic, task and y in ``others``, then over the tasks where both ran (:data:`ALL_TASKS`)
     when each has the same number of runs on every one of them. Returns (table, notes): a
     note for each y whose all-tasks row is left out because its run counts differ."""
-    rows, notes = [], []
+    rows, missing = [], {}
     for stat, fr in frames.items():
         for y in others:
             both = []
@@ -579,17 +591,18 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
                 continue
             mx, my = task_matrix(fr, x, both, "score"), task_matrix(fr, y, both, "score")
             if mx is None or my is None:
-                if stat == next(iter(frames)):
-                    counts = "; ".join(
-                        f"{v}: " + ", ".join(f"{t} {int(((fr['env'] == t) & (fr['variant'] == v)).sum())}" for t in both)
-                        for v in (x, y))
-                    notes.append(f"P({x} > {y}) over all tasks: not computed, the runs per task differ ({counts}); "
-                                 "it needs the same number of runs of each on every task")
+                counts = "; ".join(
+                    f"{v}: " + ", ".join(f"{t} {int(((fr['env'] == t) & (fr['variant'] == v)).sum())}" for t in both)
+                    for v in (x, y))
+                missing.setdefault(y, []).append((stat, counts))
                 continue
             p, lo, hi = improvement_ci(mx, my, reps, seed)
             rows.append({"statistic": stat, "task": ALL_TASKS, "x": x, "y": y, "n_tasks": len(both),
                          "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi,
                          "p_value": improvement_test(mx.T, my.T, seed=seed)})
+    notes = [f"P({x} > {y}) over all tasks{_which([k for k, _ in got], frames)}: not computed, the runs per task "
+             f"differ ({got[0][1]}); it needs the same number of runs of each on every task"
+             for y, got in missing.items()]
     return pd.DataFrame(rows, columns=POI_COLUMNS), notes
 
 

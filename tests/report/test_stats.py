@@ -18,7 +18,9 @@ import pytest
 import yaml
 
 from terl_ray.analysis import report, stats
+from terl_ray.algorithms.config import run_config
 from terl_ray.analysis.results import load_runs, pooled_settings
+from terl_ray.core.config import to_dict
 
 # --------------------------------------------------------------------------- by hand
 
@@ -400,6 +402,21 @@ def test_unequal_run_counts_leave_out_the_all_tasks_p_and_say_why(tmp_path):
     st = report.statistics(load_runs(tmp_path), reps=200)
     assert (st.improvement["task"] == stats.ALL_TASKS).sum() == 2  # final and late
     assert not [n for n in st.notes if "over all tasks: not computed" in n]
+    # a non-finite test in one run's late window: its late average leaves the statistics, its
+    # final return stays, so only the late-training rows over all tasks are missing, and said so
+    d = tmp_path / "Walker2d-v5" / "td3-s2"
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n"
+                                 "100000,1,0,10.0,1.0,1.0\n290000,1,0,nan,1.0,2.0\n300000,1,0,3600.0,1.0,3.0\n")
+    st = report.statistics(load_runs(tmp_path), reps=200)
+    alltasks = st.improvement[st.improvement["task"] == stats.ALL_TASKS]
+    assert alltasks["statistic"].tolist() == ["final"]
+    assert [n for n in st.notes if "over all tasks" in n] == [
+        "P(terl > td3) over all tasks of the late-training average: not computed, the runs per task differ "
+        "(terl: Hopper-v5 3, Walker2d-v5 3; td3: Hopper-v5 3, Walker2d-v5 2); it needs the same number of runs of "
+        "each on every task"]
+    assert [n for n in st.notes if "not in the aggregate" in n] == [
+        "td3: not in the aggregate of the late-training average (it needs the same number of runs on every "
+        "normalised task: Hopper-v5, Walker2d-v5)"]
 
 
 def test_the_coverage_remark_at_one_and_two_runs():
@@ -485,20 +502,51 @@ def test_erl_re2_champion_and_rl_agent_are_two_rows(tmp_path):
     assert "erl-re2/best-of-two" not in set(rep.stats.iqm["variant"])  # nor in the statistics
 
 
+def _full_config(**over) -> dict:
+    """A config.yaml as a run writes it: every section of every method."""
+    return to_dict(run_config(env="Pendulum-v1", total_steps=20_000, **over))
+
+
 def test_an_arm_pooling_runs_of_two_settings_is_named(tmp_path):
     root = tmp_path / "runs"
-    for s in range(4):  # ERL seeds 0-1 with the authors' actor, 2-3 with TD3's: one label, two settings
-        _run(root, "Pendulum-v1", "erl", s, [(10_000, -300.0 - s)], 10_000,
-             {"erl": {"actor": "authors" if s < 2 else "td3", "pop_size": 5}})
-    for s in range(3):  # TD3: hosting fields differ, and one run has a section the others lack: one setting
-        _run(root, "Pendulum-v1", "td3", s, [(10_000, -200.0 - s)], 10_000,
-             {"out": f"/somewhere/{s}", "checkpoint_every": 1000 * (s + 1), "resources": {"num_cpus": s + 1},
-              **({"cemrl": {"pop_size": 10}} if s == 0 else {})})
+    # ERL-Re2 seeds 0-2 with a smaller K than seeds 3-4; seed 4 predates a field; every run
+    # tests its champion and its RL agent (two series of one arm). Hosting, budget, device
+    # and thread fields differ too, and so do other methods' sections: none of that counts.
+    for s in range(5):
+        cfg = _full_config(algo="erl-re2", seed=s, **{"erl_re2.K": 1 if s < 3 else 2})
+        cfg.update(out=f"/somewhere/{s}", checkpoint_every=1000 * (s + 1), keep_checkpoints=s + 1,
+                   total_steps=20_000 + 100 * s)
+        cfg["resources"]["cpus_buffer"] = float(s)
+        cfg["td3"].update(torch_threads=s + 1, device="cpu" if s % 2 else "cuda")
+        cfg["cemrl"]["pop_size"] = 10 + s
+        if s == 4:
+            del cfg["erl_re2"]["frac"]
+        d = _run(root, "Pendulum-v1", "erl-re2", s, [(10_000, -400.0), (10_000, -300.0 + s)], 20_000,
+                 individuals=[1, 5])
+        (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    for s in range(3):  # TD3 (ours): seed 2 lacks a field the others have, at the same value
+        cfg = _full_config(algo="td3", seed=s)
+        if s == 2:
+            del cfg["td3"]["sample_chunk"]
+        (_run(root, "Pendulum-v1", "td3", s, [(10_000, -200.0 - s)], 20_000) / "config.yaml").write_text(yaml.safe_dump(cfg))
+    df = load_runs(root)
+    assert {"erl-re2", "erl-re2/rl"} <= set(df["variant"])
+    got = pooled_settings(df)
+    assert got == [{"env": "Pendulum-v1", "variant": "erl-re2", "n_runs": 5, "settings": {"erl_re2.K": {"1": 3, "2": 2}}}]
+    # an old run without the field that differs is not compared on it, the others are
+    cfg = yaml.safe_load((root / "Pendulum-v1" / "td3-s2" / "config.yaml").read_text())
+    cfg["td3"]["batch_size"] = 100
+    del cfg["td3"]["tau"]
+    (root / "Pendulum-v1" / "td3-s2" / "config.yaml").write_text(yaml.safe_dump(cfg))
     got = pooled_settings(load_runs(root))
-    assert got == [{"env": "Pendulum-v1", "variant": "erl", "n_runs": 4, "settings": {"erl.actor": ['"authors"', '"td3"']}}]
+    assert got[1] == {"env": "Pendulum-v1", "variant": "td3", "n_runs": 3, "settings": {"td3.batch_size": {"100": 1, "256": 2}}}
     notes = report.build(root, reps=20).notes["table"]
-    said = [n for n in notes if "differ in settings beyond the seed" in n]
-    assert len(said) == 1 and said[0].startswith("Pendulum-v1: the 4 runs of ERL (TD3) differ") and '"authors", "td3"' in said[0]
+    said = [n for n in notes if "runs of different settings" in n]
+    assert said == [
+        "Pendulum-v1: ERL-Re2 (champion) pools 5 runs of different settings (erl_re2.K 1 in 3, 2 in 2) as the seeds of "
+        "one arm in every table and statistic: report their folders apart to compare the settings",
+        "Pendulum-v1: TD3 pools 3 runs of different settings (td3.batch_size 100 in 1, 256 in 2) as the seeds of one "
+        "arm in every table and statistic: report their folders apart to compare the settings"]
 
 
 def test_cli_rejects_a_bad_bootstrap_count(tmp_path, capsys):
