@@ -440,7 +440,7 @@ def _arm_settings(cfg: dict[str, Any]) -> dict[str, Any]:
             continue
         if isinstance(v, dict):
             if keep is None or k in keep:
-                flat.update({kk: vv for kk, vv in _flat(v, f"{k}.").items()})
+                flat.update(_flat(v, f"{k}."))
         else:
             flat[k] = v
     return {k: v for k, v in flat.items() if k not in ARM_FIELDS}

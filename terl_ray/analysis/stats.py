@@ -561,7 +561,8 @@ STATISTIC_NAMES = {"final": "final return", "late": "late-training average"}
 
 
 def _which(stats_: Sequence[str], frames: dict) -> str:
-    """'' when a note holds for every statistic of ``frames``, else ' (final return)' etc."""
+    """'' when a note holds for every statistic of ``frames``, else ' of the late-training
+    average' (the statistics it holds for)."""
     if set(stats_) == set(frames):
         return ""
     return " of the " + " and the ".join(STATISTIC_NAMES.get(k, k) for k in stats_)
