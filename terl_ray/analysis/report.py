@@ -70,7 +70,7 @@ from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_s
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, pooled_settings, to_parquet
+from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, pooled_settings, refuse_repeated_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -1136,13 +1136,19 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
           envs: Sequence[str] | None = None) -> Report:
     """Load the runs under ``paths`` (or use ``df``) and build every table and figure;
     ``reps`` and ``seed`` are the bootstrap's (:mod:`terl_ray.analysis.stats`); ``seeds`` and
-    ``envs`` keep only those runs (:func:`select_runs`)."""
-    if df is None:
-        df = load_runs(*paths)
+    ``envs`` keep only those runs (:func:`select_runs`), before the check that no run is there
+    twice (:func:`~terl_ray.analysis.results.refuse_repeated_runs`): e.g. the 3-seed study
+    and the 10-seed study holding a copy of its seeds 0-2 may be read together with
+    ``seeds=range(3, 10)``."""
+    loaded = df is None
+    if loaded:
+        df = load_runs(*paths, refuse_repeated=False)
         runs = list_runs(*paths)
     else:
         runs = df.groupby("run_dir", as_index=False).first()
     df, runs, selected = select_runs(df, runs, seeds, envs)
+    if loaded:
+        refuse_repeated_runs(df)
     if reps < 1:
         raise ValueError(f"the bootstrap needs at least 1 replication, got {reps}")
     notes: dict[str, list[str]] = {"runs": list(selected), "table": [], "fig3": [], "fig4": [], "fig5": []}

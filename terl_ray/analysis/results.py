@@ -351,11 +351,13 @@ def list_runs(*paths: str | Path) -> pd.DataFrame:
     return df[RUN_COLUMNS]
 
 
-def load_runs(*paths: str | Path) -> pd.DataFrame:
+def load_runs(*paths: str | Path, refuse_repeated: bool = True) -> pd.DataFrame:
     """Every test of every run under ``paths`` (run or experiment folders), as one frame.
 
     A folder reached twice (e.g. a run and the experiment holding it) counts once; the same
-    run in two folders (their config.yaml alike) raises :class:`RepeatedRunError`.
+    run in two folders (their config.yaml alike) raises :class:`RepeatedRunError`, unless
+    ``refuse_repeated`` is False: a caller that keeps only some runs (the report's
+    ``--seeds`` / ``--envs``) then calls :func:`refuse_repeated_runs` on what it kept.
     Raises :class:`NoRunsError` when a path holds no run, or no run has a test yet.
     """
     dirs = _run_dirs(paths)
@@ -367,7 +369,8 @@ def load_runs(*paths: str | Path) -> pd.DataFrame:
         )
     df = pd.concat(frames, ignore_index=True)
     df["seed"] = df["seed"].astype("Int64")
-    _refuse_repeated_runs(df)
+    if refuse_repeated:
+        refuse_repeated_runs(df)
     return df[COLUMNS]
 
 
@@ -381,7 +384,7 @@ def _config_fingerprint(run_dir: str) -> str:
     return json.dumps({k: v for k, v in cfg.items() if k not in HOSTING_FIELDS}, sort_keys=True, default=str)
 
 
-def _refuse_repeated_runs(df: pd.DataFrame) -> None:
+def refuse_repeated_runs(df: pd.DataFrame) -> None:
     """A run counted twice would count as two seeds: two folders whose config.yaml agree in
     everything but :data:`HOSTING_FIELDS` (the same method, settings, task, seed and budget:
     a results folder and a copy of it, a run and its re-run) are refused. Runs with no seed
@@ -515,6 +518,7 @@ __all__ = [
     "load_run",
     "load_runs",
     "pooled_settings",
+    "refuse_repeated_runs",
     "run_info",
     "split_actors",
     "actors_of_tests",

@@ -325,6 +325,31 @@ def test_seed_and_env_selection(ablation_runs, tmp_path, capsys):
     assert report.main([str(root), "--out", str(out), "--envs", " , "]) == 2
     assert capsys.readouterr().err.count("\n") == 1
     assert sorted(p.name for p in out.iterdir()) == before
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_selection_that_drops_the_copies_is_not_refused(tmp_path, capsys):
+    # the 3-seed study (seeds 0-1 here) and the 10-seed study holding copies of them: read
+    # together they are refused, unless --seeds / --envs keep each run once
+    old, new = tmp_path / "old", tmp_path / "new"
+    for seed in (0, 1):
+        for root in (old, new):
+            _run(root, "Hopper-v5", "terl", seed, 1000.0 + seed)
+    _run(new, "Hopper-v5", "terl", 2, 1500.0)
+    _run(new, "Walker2d-v5", "terl", 0, 800.0)
+    _run(old, "Walker2d-v5", "terl", 1, 900.0)
+    out = tmp_path / "rep"
+    assert report.main([str(old), str(new), "--out", str(out), "--bootstrap-reps", "20"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the same run twice" in err and not out.exists()
+    assert report.main([str(old), str(new), "--out", str(out), "--seeds", "1-2"]) == 2  # seed 1: twice
+    assert "the same run twice" in capsys.readouterr().err and not out.exists()
+    assert report.main([str(old), str(new), "--out", str(out), "--seeds", "2", "--bootstrap-reps", "20"]) == 0
+    runs = pd.read_csv(out / "runs.csv")
+    assert list(runs["seed"]) == [2] and Path(runs["run_dir"][0]).parent.parent.name == "new"
+    out2 = tmp_path / "rep2"
+    assert report.main([str(old), str(new), "--out", str(out2), "--envs", "Walker2d-v5", "--bootstrap-reps", "20"]) == 0
+    assert sorted(pd.read_csv(out2 / "runs.csv")["seed"]) == [0, 1]
 
 
 
