@@ -26,7 +26,13 @@
 # TERL uses both cores of a 2-core machine in its exploration stage; TD3 is pinned to one
 # CPU (resources.cpus_per_individual=1, one torch thread). Two copies of this script can go
 # side by side on different runs: a per-run lock makes a copy skip the run the other is doing.
+#
+# Ray starts its workers at the script's niceness plus RAY_worker_niceness (Ray's default 15,
+# capped at 19), so `nice -n 10` alone would run them at 19, level with a test suite at nice
+# 19 beside them. The script sets RAY_worker_niceness=0 unless it is set: under `nice -n 10`
+# the workers run at 10. It changes no number a run computes.
 set -euo pipefail
+export RAY_worker_niceness="${RAY_worker_niceness:-0}"
 cd "$(dirname "$0")/.."
 budget=300000
 seeds="0 1 2"
