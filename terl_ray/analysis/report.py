@@ -691,11 +691,12 @@ def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = s
             dropped += [f"{r['env']} {label(r['variant'])} seed {r['seed']} ({k})" for _, r in f[bad].iterrows()]
             frames[k] = f[~bad].reset_index(drop=True)
     tasks = env_order(df["env"])
-    iqm, notes = stats.iqm_table(frames, variants, tasks, reps, seed)
+    iqm, notes = stats.iqm_table(frames, variants, tasks, reps, seed, name=label)
     if dropped:
         notes.append("left out of the statistics, their score not finite: " + ", ".join(dropped))
     if "terl" in variants:
-        poi, poi_notes = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps, seed)
+        poi, poi_notes = stats.improvement_table(frames, "terl", [v for v in variants if v != "terl"], tasks, reps,
+                                                 seed, name=label)
         notes += poi_notes
     else:
         poi = pd.DataFrame(columns=stats.POI_COLUMNS)

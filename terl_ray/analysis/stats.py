@@ -520,10 +520,12 @@ def task_matrix(frame: pd.DataFrame, variant: str, tasks: Sequence[str], column:
 
 
 def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: Sequence[str],
-              reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> tuple[pd.DataFrame, list[str]]:
+              reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+              name: Callable[[str], str] = str) -> tuple[pd.DataFrame, list[str]]:
     """IQM and its interval per statistic ('final', 'late'), task and variant, then over the
     normalised tasks (:data:`ALL_TASKS`) for every variant run on all of them. ``frames``:
-    statistic -> score frame (with ``short`` per run). Returns (table, notes)."""
+    statistic -> score frame (with ``short`` per run). Returns (table, notes); ``name`` gives
+    a variant's name in the notes (the report's labels; default the variant itself)."""
     rows, missing = [], {}
     for stat, raw in frames.items():
         fr = normalised_frame(raw)
@@ -551,7 +553,7 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
             rows.append({"statistic": stat, "task": ALL_TASKS, "variant": v, "normalised": True, "n_runs": m.size,
                          "iqm": point, "ci_low": lo, "ci_high": hi, "mean": float(m.mean()),
                          "short_runs": int(sub["short"].sum()), "anchor": f"over {', '.join(normed)}"})
-    notes = [f"{v}: not in the aggregate{_which(stats_, frames)} (it needs the same number of runs on every "
+    notes = [f"{name(v)}: not in the aggregate{_which(stats_, frames)} (it needs the same number of runs on every "
              f"normalised task: {', '.join(normed)})" for v, (stats_, normed) in missing.items()]
     return pd.DataFrame(rows, columns=STAT_COLUMNS), notes
 
@@ -569,11 +571,13 @@ def _which(stats_: Sequence[str], frames: dict) -> str:
 
 
 def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[str], tasks: Sequence[str],
-                      reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED) -> tuple[pd.DataFrame, list[str]]:
+                      reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
+                      name: Callable[[str], str] = str) -> tuple[pd.DataFrame, list[str]]:
     """P(x > y), its interval and its permutation p-value (:func:`improvement_test`) per
     statistic, task and y in ``others``, then over the tasks where both ran (:data:`ALL_TASKS`)
     when each has the same number of runs on every one of them. Returns (table, notes): a
-    note for each y whose all-tasks row is left out because its run counts differ."""
+    note for each y whose all-tasks row is left out because its run counts differ (``name``
+    gives the variants' names there, as in :func:`iqm_table`)."""
     rows, missing = [], {}
     for stat, fr in frames.items():
         for y in others:
@@ -593,7 +597,7 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
             mx, my = task_matrix(fr, x, both, "score"), task_matrix(fr, y, both, "score")
             if mx is None or my is None:
                 counts = "; ".join(
-                    f"{v}: " + ", ".join(f"{t} {int(((fr['env'] == t) & (fr['variant'] == v)).sum())}" for t in both)
+                    f"{name(v)}: " + ", ".join(f"{t} {int(((fr['env'] == t) & (fr['variant'] == v)).sum())}" for t in both)
                     for v in (x, y))
                 missing.setdefault(y, []).append((stat, counts))
                 continue
@@ -601,7 +605,7 @@ def improvement_table(frames: dict[str, pd.DataFrame], x: str, others: Sequence[
             rows.append({"statistic": stat, "task": ALL_TASKS, "x": x, "y": y, "n_tasks": len(both),
                          "n_x": mx.shape[0], "n_y": my.shape[0], "p": p, "ci_low": lo, "ci_high": hi,
                          "p_value": improvement_test(mx.T, my.T, seed=seed)})
-    notes = [f"P({x} > {y}) over all tasks{_which([k for k, _ in got], frames)}: not computed, the runs per task "
+    notes = [f"P({name(x)} > {name(y)}) over all tasks{_which([k for k, _ in got], frames)}: not computed, the runs per task "
              f"differ ({got[0][1]}); it needs the same number of runs of each on every task"
              for y, got in missing.items()]
     return pd.DataFrame(rows, columns=POI_COLUMNS), notes

@@ -394,9 +394,9 @@ def test_unequal_run_counts_leave_out_the_all_tasks_p_and_say_why(tmp_path):
     r = poi[(poi["statistic"] == "final") & (poi["task"] == "Walker2d-v5")].iloc[0]
     assert (r["n_x"], r["n_y"]) == (3, 2)
     assert r["p"] == pytest.approx(p_by_hand(FINALS["Walker2d-v5"]["terl"], FINALS["Walker2d-v5"]["td3"][:2]))
-    said = [n for n in st.notes if n.startswith("P(terl > td3) over all tasks: not computed")]
+    said = [n for n in st.notes if n.startswith("P(TERL > TD3) over all tasks: not computed")]
     assert len(said) == 1  # once, not once per statistic
-    assert "terl: Hopper-v5 3, Walker2d-v5 3; td3: Hopper-v5 3, Walker2d-v5 2" in said[0]
+    assert "TERL: Hopper-v5 3, Walker2d-v5 3; TD3: Hopper-v5 3, Walker2d-v5 2" in said[0]  # the labels
     # with the counts equal again the row is there and the note is not
     _run(tmp_path, "Walker2d-v5", "td3", 2, [(100_000, 10.0), (300_000, 3600.0)], 300_000)
     st = report.statistics(load_runs(tmp_path), reps=200)
@@ -411,11 +411,11 @@ def test_unequal_run_counts_leave_out_the_all_tasks_p_and_say_why(tmp_path):
     alltasks = st.improvement[st.improvement["task"] == stats.ALL_TASKS]
     assert alltasks["statistic"].tolist() == ["final"]
     assert [n for n in st.notes if "over all tasks" in n] == [
-        "P(terl > td3) over all tasks of the late-training average: not computed, the runs per task differ "
-        "(terl: Hopper-v5 3, Walker2d-v5 3; td3: Hopper-v5 3, Walker2d-v5 2); it needs the same number of runs of "
+        "P(TERL > TD3) over all tasks of the late-training average: not computed, the runs per task differ "
+        "(TERL: Hopper-v5 3, Walker2d-v5 3; TD3: Hopper-v5 3, Walker2d-v5 2); it needs the same number of runs of "
         "each on every task"]
     assert [n for n in st.notes if "not in the aggregate" in n] == [
-        "td3: not in the aggregate of the late-training average (it needs the same number of runs on every "
+        "TD3: not in the aggregate of the late-training average (it needs the same number of runs on every "
         "normalised task: Hopper-v5, Walker2d-v5)"]
 
 
