@@ -95,21 +95,45 @@ def test_table2_equals_an_independent_computation(full_report, runset):
         assert r["mean"] == pytest.approx(m) and r["n_runs"] == n
 
 
-def test_late_table_equals_an_independent_computation(full_report, runset):
+def independent_late(root: Path, fraction: float) -> tuple[dict[tuple[str, str], list[float]], int]:
+    """Each run's mean over its tests whose scheduled point (t rounded down to a multiple of
+    test_every) lies in the last ``fraction`` of its budget, grouped by (env, variant); and the
+    most tests any run's window held."""
     groups: dict[tuple[str, str], list[float]] = {}
-    for rd in ind.run_dirs(runset.root):
+    widest = 0
+    for rd in ind.run_dirs(root):
         cfg = ind.config(rd)
         rows = ind.tests(rd)
         every = cfg["terl"]["test_every"]
         last_point = max(r["t"] for r in rows) // every * every
-        window = [r["return_mean"] for r in rows if r["t"] // every * every > last_point - 0.1 * cfg["total_steps"]]
+        window = [r["return_mean"] for r in rows if r["t"] // every * every > last_point - fraction * cfg["total_steps"]]
+        widest = max(widest, len(window))
         groups.setdefault((cfg["env"], ind.variant(cfg)), []).append(sum(window) / len(window))
+    return groups, widest
+
+
+def test_late_table_equals_an_independent_computation(full_report, runset):
+    groups, _ = independent_late(runset.root, report.LATE_FRACTION)
     csv = pd.read_csv(full_report / "table2_late.csv")
     assert set(zip(csv["env"], csv["variant"])) == {k for k in groups if k[1] in ("terl", "td3")}
     for _, r in csv.iterrows():
         m, s = ind.mean_std(groups[(r["env"], r["variant"])])
         assert r["mean"] == pytest.approx(m, rel=1e-9) and r["std"] == pytest.approx(s, rel=1e-9, abs=1e-9)
     assert "### Late-training average" in (full_report / "report.md").read_text()
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.75])
+def test_late_table_over_a_window_of_several_tests(runset, fraction):
+    # the runs' last 10% holds one test (1,200 steps, a test every 300); wider windows hold 2
+    # and 3, so that the average, not just the last test, is checked on real runs
+    groups, widest = independent_late(runset.root, fraction)
+    assert widest >= 2
+    table = report.final_table(load_runs(runset.root), late_fraction=fraction)
+    assert set(zip(table["env"], table["variant"])) == set(groups)
+    for _, r in table.iterrows():
+        m, s = ind.mean_std(groups[(r["env"], r["variant"])])
+        assert r["mean"] == pytest.approx(m, rel=1e-9)
+        assert (np.isnan(s) and np.isnan(r["std"])) or r["std"] == pytest.approx(s, rel=1e-9, abs=1e-9)
 
 
 def test_late_returns_average_the_window_by_hand():
