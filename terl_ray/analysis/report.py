@@ -24,7 +24,9 @@ report folder gets:
                                TD3 beside them where it ran on the same tasks
     table_ablation.md/.csv     the final returns of the Figure 5 variants
     stats_ablation_iqm.csv     IQMs [95% CI] of TERL, the variants and TD3 on the ablation tasks
-    stats_ablation_improvement.csv  P(TERL > variant) with its CI
+    stats_ablation_improvement.csv  P(TERL > variant) with its CI; both also for the
+                               early-training average (each run's tests over the first 25%
+                               of its budget; ``statistic`` "early")
     diagnostics.csv            TERL/TD3 runs' event logs in numbers: stage switch, PSO, copies
                                into b, changes of b, updates, b's share of stage 2
                                (analysis.diagnostics)
@@ -253,6 +255,41 @@ def late_count(g: pd.DataFrame, fraction: float = LATE_FRACTION) -> int:
     return max(1, int(np.sum(t >= t.max() - fraction * budget)))
 
 
+#: The early-training average (the ablation section's third statistic) takes each run's tests
+#: over this first fraction of its budget: TERL's exploration stage at the paper's ratio of
+#: 0.25, where TERL and exploitation-only differ in what they train (five learners or one).
+EARLY_FRACTION = 0.25
+
+
+def early_count(g: pd.DataFrame, fraction: float = EARLY_FRACTION) -> int:
+    """How many of one run's first tests (by t) its early-training average takes: those whose
+    scheduled point (t rounded down to a multiple of ``test_every``, as in :func:`late_count`)
+    is at most ``fraction`` of its budget, at least 1 (15 at 300,000 steps with a test every
+    5,000 and a fraction of 0.25: the points 5,000 to 75,000). Without ``test_every``, the
+    tests with t at most that many steps."""
+    t = np.sort(g["t"].to_numpy(float))
+    budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
+    every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
+    point = np.floor(t / every) * every if np.isfinite(every) and every > 0 else t
+    return max(1, int(np.sum(point <= fraction * budget + 1e-9)))
+
+
+def early_returns(df: pd.DataFrame, fraction: float = EARLY_FRACTION) -> pd.DataFrame:
+    """One row per run like :func:`late_returns` (its last test's t and columns), but
+    ``return_mean`` is the mean of its first :func:`early_count` tests: how far a run got
+    early, the paper's claim that exploitation-only "learns faster" at first (Figure 5). NaN
+    if any of those tests is NaN."""
+    if df.empty:
+        return df.copy()
+    rows = []
+    for _, g in df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False):
+        last = g.iloc[-1].copy()
+        last["return_mean"] = float(g["return_mean"].head(early_count(g, fraction)).mean(skipna=False))
+        rows.append(last)
+    out = pd.DataFrame(rows)
+    return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+
+
 def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     """One row per run like :func:`final_returns` (its last test's t), but ``return_mean`` is
     the mean of its last :func:`late_count` tests (those of the last ``fraction`` of its
@@ -285,10 +322,15 @@ def end_status(last_t: float, budget: float) -> str:
 MARKS = {"short": "†", "over": "‡"}
 
 
-def run_scores(df: pd.DataFrame, late_fraction: float | None = None) -> pd.DataFrame:
+def run_scores(df: pd.DataFrame, late_fraction: float | None = None,
+               early_fraction: float | None = None) -> pd.DataFrame:
     """One row per run and variant: its final return (or, with ``late_fraction``, its
-    late-training average) as ``score``, with ``end`` (:func:`end_status`) and ``short``."""
-    fin = final_returns(df) if late_fraction is None else late_returns(df, late_fraction)
+    late-training average; with ``early_fraction``, its early-training average) as ``score``,
+    with ``end`` (:func:`end_status`, of the run's last test) and ``short``."""
+    if late_fraction is not None and early_fraction is not None:
+        raise ValueError("run_scores: give late_fraction or early_fraction, not both")
+    fin = (early_returns(df, early_fraction) if early_fraction is not None else
+           final_returns(df) if late_fraction is None else late_returns(df, late_fraction))
     if fin.empty:
         return fin.assign(score=[], end=[], short=[])
     ends = [end_status(float(t), float(b)) for t, b in zip(fin["t"], fin["total_steps"])]
@@ -654,11 +696,17 @@ def figure_exploration_stage(df: pd.DataFrame):
 STATISTICS = stats.STATISTIC_NAMES
 
 
+def statistics_of(st: "Statistics") -> list[str]:
+    """The statistics ``st`` holds, in :data:`STATISTICS` order (the early-training average
+    only where it was asked for: the ablation section)."""
+    return [s for s in STATISTICS if s in st.frames]
+
+
 @dataclass
 class Statistics:
     """The report's interval estimates (:mod:`terl_ray.analysis.stats`) and what they read."""
 
-    frames: dict[str, pd.DataFrame]   # 'final' / 'late' -> one row per run: env, variant, seed, score, ...
+    frames: dict[str, pd.DataFrame]   # 'final' / 'late' (/ 'early') -> one row per run: env, variant, seed, score, ...
     tasks: list[str]
     variants: list[str]
     iqm: pd.DataFrame
@@ -676,13 +724,16 @@ def stat_variants(variants: Sequence[str]) -> list[str]:
 
 
 def statistics(df: pd.DataFrame, reps: int = stats.BOOTSTRAP_REPS, seed: int = stats.BOOTSTRAP_SEED,
-               variants: Sequence[str] | None = None, power: bool = True) -> Statistics:
+               variants: Sequence[str] | None = None, power: bool = True, early: bool = False) -> Statistics:
     """IQMs with CIs, P(TERL > X) with CIs and (with ``power``) the power lines, for the final
     return and the late-training average of ``variants`` (default: every compared variant,
-    :func:`stat_variants`; the ablation section passes TERL, its variants and TD3)."""
+    :func:`stat_variants`; the ablation section passes TERL, its variants and TD3), and with
+    ``early`` the early-training average too (:func:`early_returns`; the ablation section)."""
     variants = stat_variants(df["variant"]) if variants is None else [v for v in variant_order(variants)
                                                                        if v in set(df["variant"])]
     frames = {"final": run_scores(df), "late": run_scores(df, LATE_FRACTION)}
+    if early:
+        frames["early"] = run_scores(df, early_fraction=EARLY_FRACTION)
     frames = {k: f[f["variant"].isin(variants)].reset_index(drop=True) for k, f in frames.items()}
     dropped = []
     for k, f in frames.items():  # a run whose score is NaN (a non-finite test) cannot enter a bootstrap
@@ -813,9 +864,10 @@ def figure_intervals(st: Statistics):
         return None
     cols = _columns(st)
     colour = colours(st.variants)
-    fig = new_figure(3.6 * len(cols) + 1.5, 1.2 + 0.45 * len(st.variants) * len(STATISTICS))
-    axes = fig.subplots(len(STATISTICS), len(cols), squeeze=False)
-    for i, statistic in enumerate(STATISTICS):
+    held = statistics_of(st)
+    fig = new_figure(3.6 * len(cols) + 1.5, 1.2 + 0.45 * len(st.variants) * len(held))
+    axes = fig.subplots(len(held), len(cols), squeeze=False)
+    for i, statistic in enumerate(held):
         t = st.iqm[st.iqm["statistic"] == statistic]
         for j, c in enumerate(cols):
             ax = axes[i][j]
@@ -962,8 +1014,8 @@ def statistics_markdown(st: Statistics, files: dict[str, str], figures: dict[str
                "normalised tasks; P(TERL > X) is rank-based and needs no normalisation, so its aggregate "
                "averages every task where both ran. Cells marked † hold a run that ended short of its budget. "
                f"CSV: [{files['iqm_csv']}]({files['iqm_csv']}).\n")
-    for statistic, name in STATISTICS.items():
-        out.append(f"### IQM of the {name} [95% CI]\n")
+    for statistic in statistics_of(st):
+        out.append(f"### IQM of the {STATISTICS[statistic]} [95% CI]\n")
         out.append(iqm_markdown(st, statistic))
     out.append("### Probability of improvement\n")
     out.append("P(TERL > X): the probability that a run of TERL scores above a run of X on the same task (per "
@@ -1256,7 +1308,7 @@ def build(*paths: str | Path, df: pd.DataFrame | None = None, reps: int = stats.
             notes["fig5"].append("no ablation runs: make them with `--ratio 1.0` (exploration only) and "
                                  "`--ratio 0.0` (exploitation only) beside the default-ratio TERL runs")
     else:
-        abl_st = statistics(df[df["env"].isin(abl_envs)], reps, seed, variants=fig5_vs, power=False)
+        abl_st = statistics(df[df["env"].isin(abl_envs)], reps, seed, variants=fig5_vs, power=False, early=True)
         fig5, n5 = figure_learning_curves(df[df["env"].isin(abl_envs)], fig5_vs,
                                           "Ablation: TERL vs its single-stage variants and copy rules "
                                           "(mean over seeds, 95% CI band)")
@@ -1431,8 +1483,14 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                            "(so that every variant's aggregate is over the same tasks). CSV: "
                            f"[{files['abl_iqm_csv']}]({files['abl_iqm_csv']}), "
                            f"[{files['abl_poi_csv']}]({files['abl_poi_csv']}).\n")
-                for statistic, name in STATISTICS.items():
-                    out.append(f"IQM of the {name} [95% CI]:\n")
+                for statistic in statistics_of(rep.ablation_stats):
+                    name = STATISTICS[statistic]
+                    if statistic == "early":
+                        out.append(f"IQM of the {name} (the mean of each run's tests over the first "
+                                   f"{EARLY_FRACTION:.0%} of its budget, TERL's exploration stage at the paper's "
+                                   "ratio; the paper's claim that exploitation only learns faster early) [95% CI]:\n")
+                    else:
+                        out.append(f"IQM of the {name} [95% CI]:\n")
                     out.append(iqm_markdown(rep.ablation_stats, statistic))
                 out.append("P(TERL > variant) [95% CI]:\n")
                 out.append(improvement_markdown(rep.ablation_stats))

@@ -559,7 +559,7 @@ def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: S
 
 
 #: The statistics of the report's frames, as its tables name them.
-STATISTIC_NAMES = {"final": "final return", "late": "late-training average"}
+STATISTIC_NAMES = {"final": "final return", "late": "late-training average", "early": "early-training average"}
 
 
 def _which(stats_: Sequence[str], frames: dict) -> str:

@@ -176,6 +176,27 @@ def test_a_test_that_stands_for_several_points_counts_once():
     assert report.late_returns(df, 0.3)["return_mean"].tolist() == [6.0]  # points past 70k: 83,214 (80k) and the last
 
 
+def test_early_returns_average_the_first_window_by_hand():
+    # One run, budget 1,000, a test every 100, tests landing a few steps after their points
+    # (103 -> 100, 205 -> 200, ...). The first 25% is the points up to 250: 100 and 200, so
+    # the tests at 103 and 205 (returns 1 and 3); the first 30% adds 302 (point 300).
+    df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "td3", "algorithm": "td3", "seed": 0,
+                       "t": [1004, 302, 103, 205, 498], "return_mean": [50.0, 8.0, 1.0, 3.0, 20.0],
+                       "total_steps": 1000.0, "test_every": 100.0})
+    assert report.early_count(df, 0.25) == 2 and report.early_count(df, 0.3) == 3
+    assert report.early_returns(df, 0.25)["return_mean"].tolist() == [2.0]
+    assert report.early_returns(df, 0.3)["return_mean"].tolist() == [4.0]
+    assert report.early_returns(df, 0.25)["t"].tolist() == [1004]  # the row is the run's, at its last test
+    assert report.run_scores(df, early_fraction=0.25)["score"].tolist() == [2.0]
+    assert report.run_scores(df)["score"].tolist() == [50.0]  # the final return is untouched
+    # without test_every: the tests with t <= 250 (103 and 205), the same two here
+    assert report.early_returns(df.drop(columns="test_every"), 0.25)["return_mean"].tolist() == [2.0]
+    # a window before the first test: the first test alone, not none
+    assert report.early_returns(df, 0.05)["return_mean"].tolist() == [1.0]
+    with pytest.raises(ValueError, match="not both"):
+        report.run_scores(df, late_fraction=0.1, early_fraction=0.25)
+
+
 def test_a_non_finite_test_in_the_late_window_makes_the_late_average_nan():
     # as it makes the final return NaN: both statistics then leave the run out with a note
     df = pd.DataFrame({"run_dir": "r", "env": "E", "variant": "td3", "algorithm": "td3", "seed": 0,

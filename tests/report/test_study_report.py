@@ -262,6 +262,58 @@ def test_ablation_section_has_its_own_statistics_with_td3_beside(ablation_runs, 
     assert "P(TERL > variant)" in md
 
 
+def _curve_run(root: Path, env: str, name: str, seed: int, returns: list[float], every: int = 5_000,
+               terl: dict | None = None, algo: str = "terl") -> Path:
+    """A run with a test at every multiple of ``every`` (landing 37 steps late), returns as given."""
+    d = root / env / f"{name}-s{seed}"
+    d.mkdir(parents=True)
+    budget = every * len(returns)
+    cfg = {"env": env, "algo": algo, "seed": seed, "total_steps": budget, "terl": {"test_every": every, **(terl or {})}}
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    rows = "".join(f"{every * (k + 1) + 37},1,0,{r},1.0,{k}\n" for k, r in enumerate(returns))
+    (d / "tests.csv").write_text("t,stage,individual,return_mean,return_std,wall_time\n" + rows)
+    return d
+
+
+def test_ablation_section_reads_the_early_training_average(tmp_path):
+    # 20 tests of 5,000 steps (budget 100,000): the first 25% is the first 5 tests. Exploitation
+    # only is ahead over those and behind at the end, the paper's Figure 5 claim; TERL ahead of
+    # exploration only throughout.
+    root = tmp_path / "runs"
+    rng = np.random.default_rng(3)
+    curves = {"terl": lambda k: 100.0 * k, "exploitation-only": lambda k: 400.0 + 40.0 * k,
+              "exploration-only": lambda k: 50.0 * k}
+    extra = {"exploitation-only": {"ratio": 0.0}, "exploration-only": {"ratio": 1.0}}
+    early, final = {}, {}
+    for env in ("Hopper-v5", "Walker2d-v5"):
+        for name, f in curves.items():
+            for seed in range(4):
+                returns = [f(k) + float(rng.normal(0.0, 30.0)) for k in range(20)]
+                _curve_run(root, env, name, seed, returns, terl=extra.get(name))
+                early.setdefault((env, name), []).append(float(np.mean(returns[:5])))
+                final.setdefault((env, name), []).append(returns[-1])
+    files = report.make_report([root], tmp_path / "rep", reps=200)
+    poi = pd.read_csv(files["abl_poi_csv"])
+    iqm = pd.read_csv(files["abl_iqm_csv"])
+    assert {"final", "late", "early"} <= set(poi["statistic"]) and "early" in set(iqm["statistic"])
+    for env in ("Hopper-v5", "Walker2d-v5"):
+        for y in ("exploitation-only", "exploration-only"):
+            for stat, want in (("early", early), ("final", final)):
+                r = poi[(poi["statistic"] == stat) & (poi["task"] == env) & (poi["y"] == y)].iloc[0]
+                assert r["p"] == pytest.approx(p_by_hand(want[(env, "terl")], want[(env, y)]))
+        e = poi[(poi["statistic"] == "early") & (poi["task"] == env) & (poi["y"] == "exploitation-only")].iloc[0]
+        f = poi[(poi["statistic"] == "final") & (poi["task"] == env) & (poi["y"] == "exploitation-only")].iloc[0]
+        assert e["p"] == 0.0 and f["p"] == 1.0  # ahead early, overtaken later: what the curves were made to say
+        r = iqm[(iqm["statistic"] == "early") & (iqm["task"] == env) & (iqm["variant"] == "terl")].iloc[0]
+        assert r["mean"] == pytest.approx(np.mean(early[(env, "terl")]))  # raw: no anchor at 100,000 steps
+    # the main statistics keep the final return and the late average only
+    assert set(pd.read_csv(files["iqm_csv"])["statistic"]) == {"final", "late"}
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "IQM of the early-training average (the mean of each run's tests over the first 25%" in md
+    assert "| early-training average | X = exploitation only |" in md
+    assert "### IQM of the early-training average" not in md
+
+
 def test_curves_have_ci_bands_and_the_published_td3_line(ablation_runs):
     root, _ = ablation_runs
     rep = report.build(root, reps=200)
