@@ -62,7 +62,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -274,20 +274,26 @@ def early_count(g: pd.DataFrame, fraction: float = EARLY_FRACTION) -> int:
     return max(1, int(np.sum(point <= fraction * budget + 1e-9)))
 
 
-def early_returns(df: pd.DataFrame, fraction: float = EARLY_FRACTION) -> pd.DataFrame:
-    """One row per run like :func:`late_returns` (its last test's t and columns), but
-    ``return_mean`` is the mean of its first :func:`early_count` tests: how far a run got
-    early, the paper's claim that exploitation-only "learns faster" at first (Figure 5). NaN
-    if any of those tests is NaN."""
+def _window_returns(df: pd.DataFrame, window: Callable[[pd.DataFrame], pd.DataFrame]) -> pd.DataFrame:
+    """One row per run and variant, its last test's row, with ``return_mean`` replaced by the
+    mean of ``window(g)`` (g: the run's tests sorted by t); NaN if any of those is NaN."""
     if df.empty:
         return df.copy()
     rows = []
     for _, g in df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False):
         last = g.iloc[-1].copy()
-        last["return_mean"] = float(g["return_mean"].head(early_count(g, fraction)).mean(skipna=False))
+        last["return_mean"] = float(window(g)["return_mean"].mean(skipna=False))
         rows.append(last)
     out = pd.DataFrame(rows)
     return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+
+
+def early_returns(df: pd.DataFrame, fraction: float = EARLY_FRACTION) -> pd.DataFrame:
+    """One row per run like :func:`late_returns` (its last test's t and columns), but
+    ``return_mean`` is the mean of its first :func:`early_count` tests: how far a run got
+    early, the paper's claim that exploitation-only "learns faster" at first (Figure 5). NaN
+    if any of those tests is NaN."""
+    return _window_returns(df, lambda g: g.head(early_count(g, fraction)))
 
 
 def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
@@ -295,15 +301,7 @@ def late_returns(df: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFr
     the mean of its last :func:`late_count` tests (those of the last ``fraction`` of its
     budget): a final return less at the mercy of one test (Hopper's tests swing by thousands
     from one to the next). NaN if any of those tests is NaN, as the final return would be."""
-    if df.empty:
-        return df.copy()
-    rows = []
-    for _, g in df.sort_values(["run_dir", "variant", "t"], kind="stable").groupby(["run_dir", "variant"], sort=False):
-        last = g.iloc[-1].copy()
-        last["return_mean"] = float(g["return_mean"].tail(late_count(g, fraction)).mean(skipna=False))
-        rows.append(last)
-    out = pd.DataFrame(rows)
-    return out.sort_values(["env", "variant", "seed", "run_dir"], kind="stable").reset_index(drop=True)
+    return _window_returns(df, lambda g: g.tail(late_count(g, fraction)))
 
 
 def end_status(last_t: float, budget: float) -> str:
