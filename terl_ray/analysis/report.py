@@ -24,9 +24,9 @@ report folder gets:
                                TD3 beside them where it ran on the same tasks
     table_ablation.md/.csv     the final returns of the Figure 5 variants
     stats_ablation_iqm.csv     IQMs [95% CI] of TERL, the variants and TD3 on the ablation tasks
-    stats_ablation_improvement.csv  P(TERL > variant) with its CI; both also for the
-                               early-training average (each run's tests over the first 25%
-                               of its budget; ``statistic`` "early")
+    stats_ablation_improvement.csv  P(TERL > variant) with its CI; these two ablation CSVs
+                               also hold the early-training average (each run's tests over
+                               the first 25% of its budget; ``statistic`` "early")
     diagnostics.csv            TERL/TD3 runs' event logs in numbers: stage switch, PSO, copies
                                into b, changes of b, updates, b's share of stage 2
                                (analysis.diagnostics)
@@ -266,7 +266,9 @@ def early_count(g: pd.DataFrame, fraction: float = EARLY_FRACTION) -> int:
     scheduled point (t rounded down to a multiple of ``test_every``, as in :func:`late_count`)
     is at most ``fraction`` of its budget, at least 1 (15 at 300,000 steps with a test every
     5,000 and a fraction of 0.25: the points 5,000 to 75,000). Without ``test_every``, the
-    tests with t at most that many steps."""
+    tests with t at most that many steps. A test that ran late for its point (one parallel
+    iteration can cross several points) counts at the point it ran at, as in
+    :func:`late_count`: it shows the policy after those steps."""
     t = np.sort(g["t"].to_numpy(float))
     budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
     every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
@@ -1486,7 +1488,9 @@ def render_markdown(rep: Report, files: dict[str, str]) -> str:
                     if statistic == "early":
                         out.append(f"IQM of the {name} (the mean of each run's tests over the first "
                                    f"{EARLY_FRACTION:.0%} of its budget, TERL's exploration stage at the paper's "
-                                   "ratio; the paper's claim that exploitation only learns faster early) [95% CI]:\n")
+                                   "ratio; the paper's claim that exploitation only learns faster early; "
+                                   "normalised on the same scale as the final return, the published TD3 at "
+                                   "the whole budget = 1, not at the window's end) [95% CI]:\n")
                     else:
                         out.append(f"IQM of the {name} [95% CI]:\n")
                     out.append(iqm_markdown(rep.ablation_stats, statistic))

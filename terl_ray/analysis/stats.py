@@ -522,7 +522,7 @@ def task_matrix(frame: pd.DataFrame, variant: str, tasks: Sequence[str], column:
 def iqm_table(frames: dict[str, pd.DataFrame], variants: Sequence[str], tasks: Sequence[str],
               reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED,
               name: Callable[[str], str] = str) -> tuple[pd.DataFrame, list[str]]:
-    """IQM and its interval per statistic ('final', 'late'), task and variant, then over the
+    """IQM and its interval per statistic ('final', 'late', 'early'), task and variant, then over the
     normalised tasks (:data:`ALL_TASKS`) for every variant run on all of them. ``frames``:
     statistic -> score frame (with ``short`` per run). Returns (table, notes); ``name`` gives
     a variant's name in the notes (the report's labels; default the variant itself)."""

@@ -195,6 +195,13 @@ def test_early_returns_average_the_first_window_by_hand():
     assert report.early_returns(df, 0.05)["return_mean"].tolist() == [1.0]
     with pytest.raises(ValueError, match="not both"):
         report.run_scores(df, late_fraction=0.1, early_fraction=0.25)
+    # a non-finite test inside the window makes the early average NaN (the run is then left out
+    # of the statistics with a note, as for the other two); one outside it does not
+    inside, outside = df.copy(), df.copy()
+    inside.loc[inside["t"] == 205, "return_mean"] = np.nan
+    outside.loc[outside["t"] == 498, "return_mean"] = np.nan
+    assert np.isnan(report.early_returns(inside, 0.25)["return_mean"].iloc[0])
+    assert report.early_returns(outside, 0.25)["return_mean"].tolist() == [2.0]
 
 
 def test_a_non_finite_test_in_the_late_window_makes_the_late_average_nan():

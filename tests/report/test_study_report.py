@@ -282,14 +282,14 @@ def test_ablation_section_reads_the_early_training_average(tmp_path):
     root = tmp_path / "runs"
     rng = np.random.default_rng(3)
     curves = {"terl": lambda k: 100.0 * k, "exploitation-only": lambda k: 400.0 + 40.0 * k,
-              "exploration-only": lambda k: 50.0 * k}
+              "exploration-only": lambda k: 50.0 * k, "td3": lambda k: 80.0 * k}
     extra = {"exploitation-only": {"ratio": 0.0}, "exploration-only": {"ratio": 1.0}}
     early, final = {}, {}
     for env in ("Hopper-v5", "Walker2d-v5"):
         for name, f in curves.items():
             for seed in range(4):
                 returns = [f(k) + float(rng.normal(0.0, 30.0)) for k in range(20)]
-                _curve_run(root, env, name, seed, returns, terl=extra.get(name))
+                _curve_run(root, env, name, seed, returns, terl=extra.get(name), algo="td3" if name == "td3" else "terl")
                 early.setdefault((env, name), []).append(float(np.mean(returns[:5])))
                 final.setdefault((env, name), []).append(returns[-1])
     files = report.make_report([root], tmp_path / "rep", reps=200)
@@ -306,8 +306,9 @@ def test_ablation_section_reads_the_early_training_average(tmp_path):
         assert e["p"] == 0.0 and f["p"] == 1.0  # ahead early, overtaken later: what the curves were made to say
         r = iqm[(iqm["statistic"] == "early") & (iqm["task"] == env) & (iqm["variant"] == "terl")].iloc[0]
         assert r["mean"] == pytest.approx(np.mean(early[(env, "terl")]))  # raw: no anchor at 100,000 steps
-    # the main statistics keep the final return and the late average only
+    # the main statistics (TERL against TD3 here) keep the final return and the late average only
     assert set(pd.read_csv(files["iqm_csv"])["statistic"]) == {"final", "late"}
+    assert set(pd.read_csv(files["poi_csv"])["statistic"]) == {"final", "late"}
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "IQM of the early-training average (the mean of each run's tests over the first 25%" in md
     assert "| early-training average | X = exploitation only |" in md
