@@ -246,13 +246,20 @@ def late_count(g: pd.DataFrame, fraction: float = LATE_FRACTION) -> int:
     can stand for several points (its event's ``due_t``), so its last k tests can reach far
     back. A run without ``test_every`` (not a run of this project) falls back to the window
     of raw steps, the only reading its tests allow."""
+    t, point, budget = _test_points(g)
+    if point is not None:
+        return max(1, int(np.sum(point > point.max() - fraction * budget + 1e-9)))
+    return max(1, int(np.sum(t >= t.max() - fraction * budget)))
+
+
+def _test_points(g: pd.DataFrame) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """One run's test steps t, their scheduled points (t rounded down to a multiple of
+    ``test_every``; None for a run without it) and its budget (its last t without one)."""
     t = g["t"].to_numpy(float)
     budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
     every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
-    if np.isfinite(every) and every > 0:
-        point = np.floor(t / every) * every
-        return max(1, int(np.sum(point > point.max() - fraction * budget + 1e-9)))
-    return max(1, int(np.sum(t >= t.max() - fraction * budget)))
+    point = np.floor(t / every) * every if np.isfinite(every) and every > 0 else None
+    return t, point, budget
 
 
 #: The early-training average (the ablation section's third statistic) takes each run's tests
@@ -269,11 +276,8 @@ def early_count(g: pd.DataFrame, fraction: float = EARLY_FRACTION) -> int:
     tests with t at most that many steps. A test that ran late for its point (one parallel
     iteration can cross several points) counts at the point it ran at, as in
     :func:`late_count`: it shows the policy after those steps."""
-    t = np.sort(g["t"].to_numpy(float))
-    budget = float(g["total_steps"].iloc[0]) if pd.notna(g["total_steps"].iloc[0]) else float(t.max())
-    every = float(g["test_every"].iloc[0]) if "test_every" in g and pd.notna(g["test_every"].iloc[0]) else np.nan
-    point = np.floor(t / every) * every if np.isfinite(every) and every > 0 else t
-    return max(1, int(np.sum(point <= fraction * budget + 1e-9)))
+    t, point, budget = _test_points(g)
+    return max(1, int(np.sum((t if point is None else point) <= fraction * budget + 1e-9)))
 
 
 def _window_returns(df: pd.DataFrame, window: Callable[[pd.DataFrame], pd.DataFrame]) -> pd.DataFrame:
