@@ -91,6 +91,7 @@ from terl_ray.core.checkpoints import list_checkpoints as core_list_checkpoints
 from terl_ray.algorithms.config import RLLIB_ALGOS, RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
 from terl_ray.loops.base import RunLoop
+from terl_ray.raystart import init_ray
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
@@ -670,13 +671,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    import ray
-
-    address = args.address or os.environ.get("RAY_ADDRESS")
-    if address:
-        ray.init(address=address, log_to_driver=True)
-    else:  # "local": our own Ray, never another user's `ray start` cluster found via /tmp/ray
-        ray.init(address="local", num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=True)
+    init_ray(args.address, args.num_cpus)
     run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),
               trust_checkpoint=args.trust_checkpoint)
     return 0

@@ -8,7 +8,8 @@ Shared by the CLI (``python -m terl_ray.run``, a thin parser over this module),
 - :func:`prepare_new` / :func:`prepare_resume`: a :class:`Prepared` run (config, run
   folder, checkpoint to resume from), every check done before Ray;
 - :func:`apply_algo`: what the chosen algorithm fixes in a validated config;
-- :func:`init_ray`; :func:`execute`: run (or resume) and write the outputs.
+- :func:`execute`: run (or resume) and write the outputs (after
+  :func:`terl_ray.raystart.init_ray`, re-exported here).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from terl_ray.core.config import ConfigError, to_dict
 from terl_ray.core.envs import EnvSpec, check_env
 from terl_ray.core.outputs import default_out
 from terl_ray.core.progress import DEFAULT_EVERY_S
+from terl_ray.raystart import init_ray
 
 #: Presets the CLI and ``terl_ray.train`` start from when no config is given (flags override them).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -168,19 +170,6 @@ def check_precision(cfg: RunConfig) -> None:
         resolve_precision(cfg.td3.precision, resolve_device(cfg.td3.device))
     except (ValueError, RuntimeError) as exc:
         raise ConfigError(str(exc)) from None
-
-
-def init_ray(address: str | None, num_cpus: int) -> None:
-    import ray
-
-    address = address or os.environ.get("RAY_ADDRESS")
-    if ray.is_initialized():
-        return
-    if address:
-        ray.init(address=address, log_to_driver=True)
-    else:
-        # address="local": always a fresh local Ray, even if `ray start` left one running.
-        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
 
 
 def execute(prep: Prepared, progress: bool | str | None = True, stop_after_iterations: int | None = None,

@@ -1,0 +1,32 @@
+"""Starting Ray for a driver: one rule for every entry point that starts it.
+
+The run CLI, ``terl_ray.train``, the Tune CLI (through :mod:`terl_ray.service.driver`) and the
+RLlib driver (:mod:`terl_ray.baselines.rllib`) all start Ray through :func:`init_ray`:
+
+- a Ray already started in this process is used as it is (a notebook, the test suite);
+- an address (``--address``, else ``RAY_ADDRESS``) joins that cluster, as ``ray job submit``
+  does;
+- otherwise a fresh local Ray of ``num_cpus`` CPUs, without the dashboard.
+  ``address="local"`` makes it our own even when a ``ray start`` left a cluster running on
+  this machine, which ``ray.init()`` would otherwise join through ``/tmp/ray``.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def init_ray(address: str | None, num_cpus: int) -> None:
+    """Start (or join) Ray for this driver, by the rule in the module docstring."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS")
+    if ray.is_initialized():
+        return
+    if address:
+        ray.init(address=address, log_to_driver=True)
+    else:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
+
+
+__all__ = ["init_ray"]
