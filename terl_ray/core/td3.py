@@ -478,6 +478,19 @@ def _record_graph(fn, stream) -> torch.cuda.CUDAGraph:
     return graph
 
 
+def explore(a: np.ndarray, noise_std: float, rng: np.random.Generator | None,
+            bounds: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+    """A policy's action ``a`` plus Gaussian exploration noise N(0, noise_std * scale) where
+    ``noise_std > 0`` (float32 standard normal draws from ``rng``), clipped to [low, high];
+    ``bounds`` is (low, high, scale), scale = (high - low) / 2. Every learner's ``act``."""
+    low, high, scale = bounds
+    if noise_std > 0:
+        if rng is None:
+            raise ValueError("act with noise needs a numpy Generator")
+        a = a + rng.normal(0.0, 1.0, size=a.shape).astype(np.float32) * noise_std * scale
+    return np.clip(a, low, high)
+
+
 class TD3Learner:
     """A complete TD3 agent: actor, twin critics, their targets and optimisers.
 
@@ -739,13 +752,7 @@ class TD3Learner:
         """Action for one observation; optional Gaussian noise N(0, noise_std * max_action),
         clipped to the action bounds (Algorithm 2, line 4)."""
         o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device).unsqueeze(0)
-        a = self.actor(o)[0].cpu().numpy()
-        low, high, scale = self._np_bounds
-        if noise_std > 0:
-            if rng is None:
-                raise ValueError("act with noise needs a numpy Generator")
-            a = a + rng.normal(0.0, 1.0, size=a.shape).astype(np.float32) * noise_std * scale
-        return np.clip(a, low, high)
+        return explore(self.actor(o)[0].cpu().numpy(), noise_std, rng, self._np_bounds)
 
     # ----------------------------------------------------------------- learning
 

@@ -160,6 +160,20 @@ def test_policy_vector_round_trip_and_release():
     assert np.all(a >= np.array(LOW)) and np.all(a <= np.array(HIGH))
 
 
+def test_noisy_act_is_the_clean_action_plus_scaled_gaussian_noise_clipped():
+    lrn, _, _ = _setup(9)
+    obs = np.linspace(-1, 1, OBS).astype(np.float32)
+    clean = lrn.act(obs)
+    scale = (np.array(HIGH) - np.array(LOW)) / 2  # max_action (1, 1.5)
+    for sigma in (0.1, 5.0):  # small noise, and noise that the bounds must clip
+        by_hand = np.clip(clean + np.random.default_rng(3).normal(0.0, 1.0, ACT).astype(np.float32) * sigma * scale,
+                          LOW, HIGH)
+        np.testing.assert_allclose(lrn.act(obs, sigma, np.random.default_rng(3)), by_hand, rtol=1e-6, atol=1e-7)
+    assert np.array_equal(lrn.act(obs, 0.0, None), clean)
+    with pytest.raises(ValueError, match="Generator"):
+        lrn.act(obs, 0.1, None)
+
+
 def test_rl_head_starts_small_and_pevfa_bootstrap_is_the_min():
     lrn, heads, batch = _setup(8)
     fresh = torch.nn.Linear(lrn.embed_dim, ACT)

@@ -67,7 +67,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from terl_ray.core.nets import AuthorsLayerNorm, Encoder
-from terl_ray.core.td3 import resolve_device
+from terl_ray.core.td3 import explore, resolve_device
 
 if TYPE_CHECKING:
     from terl_ray.algorithms.config import ERLRe2Config
@@ -273,13 +273,8 @@ class ERLRe2Learner:
     def act(self, obs: np.ndarray, noise_std: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
         """The policy's action, optional Gaussian noise N(0, noise_std * max_action), clipped."""
         o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device).unsqueeze(0)
-        a = self._scaled(torch.tanh(self.head(self.encoder(o))))[0].cpu().numpy()
-        low, high, scale = self._np_bounds
-        if noise_std > 0:
-            if rng is None:
-                raise ValueError("act with noise needs a numpy Generator")
-            a = a + rng.normal(0.0, 1.0, size=a.shape).astype(np.float32) * noise_std * scale
-        return np.clip(a, low, high)
+        return explore(self._scaled(torch.tanh(self.head(self.encoder(o))))[0].cpu().numpy(), noise_std, rng,
+                       self._np_bounds)
 
     @torch.no_grad()
     def pevfa_values(self, obs: np.ndarray, heads: np.ndarray) -> np.ndarray:

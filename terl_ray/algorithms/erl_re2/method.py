@@ -150,16 +150,7 @@ class ERLRe2:
         if mode == "episode":
             fitness = [float(r["fitness"]) for r in ea]
         elif mode == "short":
-            discounted = [float(r["discounted"][0]) for r in ea]
-            cut = [bool(r["cut"][0]) for r in ea]
-            idx = [i for i in range(k) if cut[i]]
-            if idx:
-                vals = ops.call(self.rl, "re2_bootstrap", [ea[i]["last_obs"][0] for i in idx],
-                                [self.heads[i] for i in idx])
-                for i, v in zip(idx, vals):
-                    boot[i] = float(v)
-            g_h = float(s["discount"]) ** int(s["time_steps"])
-            fitness = [discounted[i] + (g_h * boot[i] if cut[i] else 0.0) for i in range(k)]
+            discounted, cut, boot, fitness = self._short_fitness(ops, ea, [True] * k)
         else:
             fitness = [0.0] * k
         champ = int(np.argmax(fitness))
@@ -197,13 +188,34 @@ class ERLRe2:
         self.generation += 1
         return rec
 
+    def _short_fitness(self, ops: Ops, ea: list, done: list[bool]) -> tuple[list, list, list, list]:
+        """Short rollouts' fitness: the discounted return of the first ``time_steps`` steps,
+        plus ``discount ** time_steps`` times the RL agent's PeVFA value of the last state
+        where the rollout was cut there (``Agent.evaluate``'s bootstrap, asked of the RL
+        individual in one call for every cut head). A head whose ``done`` is False (the
+        budget stopped it) gets None in every list. Returns (discounted, cut, bootstrap,
+        fitness), each one entry per head."""
+        s, k = self.settings, self.k
+        boot: list[float | None] = [None] * k
+        discounted = [float(r["discounted"][0]) if d else None for r, d in zip(ea, done)]
+        cut = [bool(r["cut"][0]) if d else None for r, d in zip(ea, done)]
+        idx = [i for i in range(k) if done[i] and cut[i]]
+        if idx:
+            vals = ops.call(self.rl, "re2_bootstrap", [ea[i]["last_obs"][0] for i in idx],
+                            [self.heads[i] for i in idx])
+            for i, v in zip(idx, vals):
+                boot[i] = float(v)
+        g_h = float(s["discount"]) ** int(s["time_steps"])
+        fitness = [discounted[i] + (g_h * boot[i] if cut[i] else 0.0) if done[i] else None for i in range(k)]
+        return discounted, cut, boot, fitness
+
     def _cut(self, stop: BudgetReached, ops: Ops, mode: str, encoder: np.ndarray, t0: int, before: list[str]) -> Event:
         """The generation the budget stopped during the EA's evaluation (a warm-up
         generation, one RL episode, is never cut): the fitness of every head evaluated in
         full (a short rollout's with its bootstrap), the champion of
         :func:`~terl_ray.algorithms.operators.cut_champion`, and nothing else (no epoch,
         training or injection)."""
-        s, k = self.settings, self.k
+        k = self.k
         ea, rl = stop.results[:k], stop.results[k]
         if rl is not None:
             self.rl_frames += int(rl["steps"])
@@ -214,16 +226,7 @@ class ERLRe2:
             fitness = [float(r["fitness"]) if d else None for r, d in zip(ea, done)]
             partial = [float(r["fitness"]) if r is not None else None for r in ea]
         else:  # "short": one rollout per head, so a head that played is complete
-            discounted = [float(r["discounted"][0]) if d else None for r, d in zip(ea, done)]
-            cut = [bool(r["cut"][0]) if d else None for r, d in zip(ea, done)]
-            idx = [i for i in range(k) if done[i] and cut[i]]
-            if idx:
-                vals = ops.call(self.rl, "re2_bootstrap", [ea[i]["last_obs"][0] for i in idx],
-                                [self.heads[i] for i in idx])
-                for i, v in zip(idx, vals):
-                    boot[i] = float(v)
-            g_h = float(s["discount"]) ** int(s["time_steps"])
-            fitness = [discounted[i] + (g_h * boot[i] if cut[i] else 0.0) if done[i] else None for i in range(k)]
+            discounted, cut, boot, fitness = self._short_fitness(ops, ea, done)
             partial = fitness
         champ, source = cut_champion(fitness, partial, self.champion_index)
         if source != "previous":
