@@ -163,6 +163,34 @@ def tournament_selection(index_rank: Sequence[int], num_offsprings: int, tournam
     return winners, draws
 
 
+@dataclass
+class Selection:
+    """The selection half of ``SSNE.epoch`` (:func:`ssne_selection`)."""
+
+    rank: list[int]  # member indices, best first
+    elites: list[int]  # the first ``num_elites`` of ``rank``
+    selected: list[int]  # the tournaments' unique winners, paired up (the offsprings)
+    draws: list[list[int]]  # each tournament's drawn rank positions
+    unselected: list[int]  # neither elite nor selected, shuffled
+
+
+def ssne_selection(fitness: Sequence[float], rng: np.random.Generator, elite_fraction: float,
+                   tournament_size: int) -> Selection:
+    """What every ``SSNE.epoch`` of the family (ERL's, ERL-Re2's, PDERL's) starts with: rank
+    (:func:`rank_descending`), the elites, ``len(fitness) - num_elites`` tournaments
+    (:func:`tournament_selection`), then the members neither elite nor selected, shuffled by
+    ``rng`` (after the tournaments' draws, as the code does)."""
+    n = len(fitness)
+    ne = num_elites(n, elite_fraction)
+    rank = rank_descending(fitness)
+    elites = rank[:ne]
+    offsprings, draws = tournament_selection(rank, n - ne, tournament_size, rng)
+    unselects = [i for i in range(n) if i not in offsprings and i not in elites]
+    rng.shuffle(unselects)
+    return Selection(rank=list(rank), elites=list(elites), selected=list(offsprings), draws=draws,
+                     unselected=[int(i) for i in unselects])
+
+
 # --------------------------------------------------------------------------- ERL: crossover, mutation
 
 
@@ -311,14 +339,9 @@ def ssne_epoch(pop: Sequence[np.ndarray], fitness: Sequence[float], layout: Layo
     mut = mutate_fn or (lambda a, g: erl_mutate(a, layout, g, mutation))
     n = len(pop)
     new = [np.array(x, np.float32, copy=True) for x in pop]
-    ne = num_elites(n, elite_fraction)
-    rank = rank_descending(fitness)
-    elites = rank[:ne]
-    offsprings, draws = tournament_selection(rank, n - ne, tournament_size, rng)
-    unselects = [i for i in range(n) if i not in offsprings and i not in elites]
-    rng.shuffle(unselects)
-    unselects = [int(i) for i in unselects]
-    rec = EpochRecord(rank=list(rank), elites=list(elites), draws=draws, selected=list(offsprings),
+    sel = ssne_selection(fitness, rng, elite_fraction, tournament_size)
+    rank, elites, offsprings, unselects = sel.rank, sel.elites, sel.selected, sel.unselected
+    rec = EpochRecord(rank=list(rank), elites=list(elites), draws=sel.draws, selected=list(offsprings),
                       unselected=list(unselects), new_elites=[])
     op = ["kept"] * n
     parents = [[i] for i in range(n)]
@@ -373,6 +396,8 @@ __all__ = [
     "num_elites",
     "rank_descending",
     "run_actor_layout",
+    "Selection",
     "ssne_epoch",
+    "ssne_selection",
     "tournament_selection",
 ]

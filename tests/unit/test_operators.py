@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from terl_ray.algorithms.operators import (MutationParams, actor_layout, digest, erl_crossover, erl_mutate,
-                                           num_elites, rank_descending, ssne_epoch, tournament_selection)
+                                           num_elites, rank_descending, ssne_epoch, ssne_selection,
+                                           tournament_selection)
 from terl_ray.algorithms.cemrl.operators import cem_weights, sepcem_refit, sepcem_sample
 from terl_ray.core.config import TD3Config
 from terl_ray.core.td3 import TD3Learner
@@ -56,6 +57,26 @@ def test_tournament_winners_are_the_best_ranked_entrants():
     if len(winners) % 2:
         assert len(sel) == len(winners) + 1 and sel[-1] in winners
     assert sorted(set(sel)) == sel[: len(winners)]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_selection_is_rank_elites_tournaments_then_the_rest_shuffled_by_hand(seed):
+    """ssne_selection (shared by ERL's, ERL-Re2's and PDERL's epochs) against SSNE.epoch's
+    first lines written out: the same draws from the same generator, in the same order."""
+    f = list(np.random.default_rng(100 + seed).normal(size=10))
+    sel = ssne_selection(f, np.random.default_rng(seed), 0.2, 3)
+    rng = np.random.default_rng(seed)
+    rank = [int(i) for i in np.argsort(f, kind="stable")[::-1]]  # distinct fitnesses: no ties
+    draws = [[int(v) for v in rng.integers(10, size=3)] for _ in range(8)]  # 10 - 2 elites tournaments
+    winners = sorted({rank[min(d)] for d in draws})
+    if len(winners) % 2:
+        winners.append(winners[int(rng.integers(len(winners)))])
+    rest = [i for i in range(10) if i not in winners and i not in rank[:2]]
+    rng.shuffle(rest)
+    assert (sel.rank, sel.elites, sel.draws, sel.selected, sel.unselected) == (rank, rank[:2], draws, winners, rest)
+    # Every member is an elite or selected (an elite may win a tournament too), or else unselected.
+    kept = set(sel.elites) | set(sel.selected)
+    assert not kept & set(sel.unselected) and kept | set(sel.unselected) == set(range(10))
 
 
 def test_tournament_of_three_picks_the_best_with_probability_1_minus_0_9_cubed():

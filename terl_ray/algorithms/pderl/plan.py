@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from terl_ray.algorithms.operators import num_elites, rank_descending, tournament_selection
+from terl_ray.algorithms.operators import ssne_selection
 
 
 def memory_add(memory: np.ndarray, rows: np.ndarray, capacity: int) -> np.ndarray:
@@ -106,14 +106,9 @@ def pderl_epoch_plan(fitness: Sequence[float], rng: np.random.Generator, elite_f
     the member it replaced (``fitness_evals[slot]``), not the elite's.
     """
     n = len(fitness)
-    ne = num_elites(n, elite_fraction)
-    rank = rank_descending(fitness)
-    elites = rank[:ne]
-    offsprings, draws = tournament_selection(rank, n - ne, tournament_size, rng)
-    unselects = [i for i in range(n) if i not in offsprings and i not in elites]
-    rng.shuffle(unselects)
-    unselects = [int(i) for i in unselects]
-    plan = PDERLEpoch(rank=list(rank), elites=list(elites), draws=draws, selected=list(offsprings),
+    sel = ssne_selection(fitness, rng, elite_fraction, tournament_size)
+    rank, elites, offsprings, unselects = sel.rank, sel.elites, sel.selected, sel.unselected
+    plan = PDERLEpoch(rank=list(rank), elites=list(elites), draws=sel.draws, selected=list(offsprings),
                       unselected=list(unselects), new_elites=[], clones=[], groups=[], distillations=[], mutated=[])
     op = ["kept"] * n
     parents = [[i] for i in range(n)]
