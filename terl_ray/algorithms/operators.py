@@ -338,6 +338,8 @@ def ssne_epoch(pop: Sequence[np.ndarray], fitness: Sequence[float], layout: Layo
     cross = crossover_fn or (lambda a, b, g: erl_crossover(a, b, layout, g))
     mut = mutate_fn or (lambda a, g: erl_mutate(a, layout, g, mutation))
     n = len(pop)
+    if len(fitness) != n:
+        raise ValueError(f"ssne_epoch: {len(fitness)} fitnesses for a population of {n}")
     new = [np.array(x, np.float32, copy=True) for x in pop]
     sel = ssne_selection(fitness, rng, elite_fraction, tournament_size)
     rank, elites, offsprings, unselects = sel.rank, sel.elites, sel.selected, sel.unselected
@@ -387,6 +389,7 @@ def ssne_epoch(pop: Sequence[np.ndarray], fitness: Sequence[float], layout: Layo
 __all__ = [
     "EpochRecord",
     "MutationParams",
+    "Selection",
     "actor_layout",
     "cut_champion",
     "digest",
@@ -396,7 +399,6 @@ __all__ = [
     "num_elites",
     "rank_descending",
     "run_actor_layout",
-    "Selection",
     "ssne_epoch",
     "ssne_selection",
     "tournament_selection",

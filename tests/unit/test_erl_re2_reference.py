@@ -164,11 +164,14 @@ def test_noisy_act_is_the_clean_action_plus_scaled_gaussian_noise_clipped():
     lrn, _, _ = _setup(9)
     obs = np.linspace(-1, 1, OBS).astype(np.float32)
     clean = lrn.act(obs)
-    scale = (np.array(HIGH) - np.array(LOW)) / 2  # max_action (1, 1.5)
-    for sigma in (0.1, 5.0):  # small noise, and noise that the bounds must clip
+    low, high = np.array(LOW, np.float32), np.array(HIGH, np.float32)
+    scale = (high - low) / 2  # max_action (1, 1.5), float32 as the learner keeps it
+    for sigma in (0.1, 5.0):  # small noise, and noise that the bounds must clip (draws 2.04, -2.56)
         by_hand = np.clip(clean + np.random.default_rng(3).normal(0.0, 1.0, ACT).astype(np.float32) * sigma * scale,
-                          LOW, HIGH)
-        np.testing.assert_allclose(lrn.act(obs, sigma, np.random.default_rng(3)), by_hand, rtol=1e-6, atol=1e-7)
+                          low, high)
+        noisy = lrn.act(obs, sigma, np.random.default_rng(3))
+        assert noisy.dtype == np.float32
+        np.testing.assert_array_equal(noisy, by_hand)
     assert np.array_equal(lrn.act(obs, 0.0, None), clean)
     with pytest.raises(ValueError, match="Generator"):
         lrn.act(obs, 0.1, None)

@@ -84,6 +84,14 @@ def test_a_back_import_breaks_the_contracts(tmp_path):
     out = _lint_imports(tmp_path, tmp_path / "pyproject.toml")
     assert out.returncode != 0 and "terl_ray.api -> terl_ray.run" in out.stdout, out.stdout
     assert "no library module imports a CLI module BROKEN" in " ".join(out.stdout.split()), out.stdout
+    # ... and starting Ray stays apart from the library it starts.
+    api.write_text((PKG / "api.py").read_text())
+    raystart = tmp_path / "terl_ray" / "raystart.py"
+    raystart.write_text(raystart.read_text() + "\n\ndef _lib():\n    from terl_ray.core import config  # noqa: F401\n")
+    out = _lint_imports(tmp_path, tmp_path / "pyproject.toml")
+    assert out.returncode != 0 and "terl_ray.raystart -> terl_ray.core.config" in out.stdout, out.stdout
+    text = " ".join(out.stdout.split())
+    assert text.count("BROKEN") == 1 and "raystart imports only ray and the standard library BROKEN" in text, out.stdout
 
 
 # --------------------------------------------------------------------- the TD3 learner's privates

@@ -66,3 +66,9 @@ def test_every_driver_starts_ray_through_the_one_rule(fake_ray, monkeypatch, tmp
     assert rllib.main(["--algo", "ppo", "--env", "Pendulum-v1", "--out", str(tmp_path / "r2"),
                        "--address", "auto", "--no-progress"]) == 0
     assert order == [("run", [{"address": "auto", "log_to_driver": True}])]
+    # A Ray already started in this process (a notebook) is used as it is, not started again.
+    calls.clear()
+    order.clear()
+    state["up"] = True
+    assert rllib.main(["--algo", "sac", "--env", "Pendulum-v1", "--out", str(tmp_path / "r3"), "--no-progress"]) == 0
+    assert order == [("run", [])]

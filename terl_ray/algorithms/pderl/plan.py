@@ -91,7 +91,7 @@ def pderl_epoch_plan(fitness: Sequence[float], rng: np.random.Generator, elite_f
     the caller's (:class:`~terl_ray.algorithms.pderl.PDERL`).
 
     1. rank, elites, tournaments and the shuffled unselected, as ERL's epoch
-       (:func:`rank_descending`, :func:`tournament_selection`);
+       (:func:`~terl_ray.algorithms.operators.ssne_selection`);
     2. each elite, best first, is copied (actor *and* genetic memory) into the next
        unselected slot, or the next selected one when none is left: the new elites;
     3. the pairs of ``new_elites + selected`` are sorted by their summed fitness
