@@ -187,8 +187,7 @@ def ssne_selection(fitness: Sequence[float], rng: np.random.Generator, elite_fra
     offsprings, draws = tournament_selection(rank, n - ne, tournament_size, rng)
     unselects = [i for i in range(n) if i not in offsprings and i not in elites]
     rng.shuffle(unselects)
-    return Selection(rank=list(rank), elites=list(elites), selected=list(offsprings), draws=draws,
-                     unselected=[int(i) for i in unselects])
+    return Selection(rank=rank, elites=elites, selected=offsprings, draws=draws, unselected=[int(i) for i in unselects])
 
 
 # --------------------------------------------------------------------------- ERL: crossover, mutation
