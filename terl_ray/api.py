@@ -17,6 +17,7 @@ in this process.
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +63,13 @@ class TrainResult:
     tests: "pd.DataFrame"
     policy: "Policy | None"
     policy_best: "Policy | None"
+
+
+def _ray_started() -> bool:
+    """Whether this process is already connected to a Ray (then ``train`` uses it as it is)."""
+    import ray
+
+    return ray.is_initialized()
 
 
 def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | None,
@@ -163,7 +171,8 @@ def train(
             --resume RUN_DIR`` continues it.
     """
     from terl_ray.core.envs import check_env
-    from terl_ray.service.driver import Prepared, apply_algo, check_precision, default_out, execute, init_ray, new_run_dir
+    from terl_ray.service.driver import (Prepared, apply_algo, check_gpu, check_precision, default_out, execute,
+                                         init_ray, new_run_dir, no_update_note)
 
     cfg, schedule_given = _build_config(config, preset, {
         "env": env, "total_steps": total_steps, "seed": seed, "algo": algo, "schedule": schedule,
@@ -174,6 +183,11 @@ def train(
     cfg = apply_algo(cfg, schedule_given)
     spec = check_env(cfg.env)
     check_precision(cfg)
+    if local or not (address or os.environ.get("RAY_ADDRESS") or _ray_started()):
+        check_gpu(cfg)  # in this process, or on a local Ray it starts: this machine's GPUs
+    note = no_update_note(cfg)
+    if note and verbose:
+        print(note, file=sys.stderr)
     if progress is not None and not callable(progress):
         raise ConfigError(f"progress = {progress!r} is invalid: give a function progress(t, metrics), or None")
     run_dir = new_run_dir(Path(out) if out is not None else default_out(cfg), flag="out")

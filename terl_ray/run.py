@@ -11,6 +11,7 @@ which learns visibly and finishes in a few minutes on a 2-core laptop.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -19,8 +20,9 @@ from terl_ray.algorithms.config import RunConfig, run_config
 from terl_ray.core.config import ConfigError, load_yaml, merge, parse_set
 from terl_ray.core.progress import DEFAULT_EVERY_S
 # The library this CLI calls, re-exported for scripts and tests that import it from here.
-from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_precision, default_out,
-                                     execute, init_ray, new_run_dir, prepare_new, prepare_resume, steps_redone)
+from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_gpu, check_precision,
+                                     default_out, execute, init_ray, new_run_dir, no_update_note, prepare_new,
+                                     prepare_resume, steps_redone)
 
 #: ``--set`` items as overrides (:func:`terl_ray.core.config.parse_set`), under its old name.
 _parse_set = parse_set
@@ -79,19 +81,31 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         "terl.ratio": args.ratio,
     }
     overrides = {k: v for k, v in flags.items() if v is not None}
-    overrides.update(parse_set(args.set))
-    cfg = run_config(merge({}, base), **overrides)
-    if runs_on(cfg.algo, "generations") and args.pop_size is not None:
+    sets = parse_set(args.set)
+    overrides.update(sets)
+    algo = overrides.get("algo", base.get("algo", "terl"))
+    if algo in names() and runs_on(algo, "generations") and args.pop_size is not None:
         # --pop-size of a population method is its own population size.
         overrides.pop("terl.pop_size", None)
-        overrides.setdefault(f"{method(cfg.algo).section}.pop_size", args.pop_size)
-        cfg = run_config(merge({}, base), **overrides)
+        overrides.setdefault(f"{method(algo).section}.pop_size", args.pop_size)
+    cfg = run_config(merge({}, base), **overrides)
+    # What the method fixes (the TD3 baseline: n = 1, ratio 1.0) may not be asked otherwise.
+    flag_of = {"terl.pop_size": "--pop-size", "terl.ratio": "--ratio"}
+    for key, fixed in method(cfg.algo).fixed.items():
+        if key in overrides and overrides[key] != fixed:
+            asked = f"--set {key}" if key in sets else flag_of[key]
+            raise ConfigError(f"--algo {cfg.algo} fixes {key} = {fixed!r}, but {asked} asks for "
+                              f"{overrides[key]!r}: drop {asked}")
     return apply_algo(cfg, schedule_given="schedule" in overrides or "schedule" in base)
 
 
 def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared]:
     """Parse and check everything; create (or reopen) the run folder. No Ray yet."""
     args = build_parser().parse_args(argv)
+    if args.num_cpus < 1:
+        raise ConfigError(f"--num-cpus {args.num_cpus} is invalid: give at least 1 CPU for the local Ray")
+    if not args.progress_every >= 0:
+        raise ConfigError(f"--progress-every {args.progress_every} is invalid: give a number of seconds >= 0")
     if args.trust_checkpoint and not args.resume:
         raise ConfigError("--trust-checkpoint only applies to --resume DIR: drop it, or add --resume")
     if args.resume:
@@ -105,8 +119,13 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
         if clash:
             raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)} "
                               "(only --set resources.* may change on resume)")
-        return args, prepare_resume(Path(args.resume), sets, trust=args.trust_checkpoint)
+        prep = prepare_resume(Path(args.resume), sets, trust=args.trust_checkpoint)
+        if not (args.address or os.environ.get("RAY_ADDRESS")):
+            check_gpu(prep.cfg)
+        return args, prep
     cfg = resolve_config(args)
+    if not (args.address or os.environ.get("RAY_ADDRESS")):
+        check_gpu(cfg)  # a local Ray: this machine's GPUs are all the run gets
     return args, prepare_new(cfg, Path(args.out) if args.out else None)
 
 
@@ -116,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    note = no_update_note(prep.cfg)
+    if note:
+        print(note, file=sys.stderr)
     try:
         init_ray(args.address, args.num_cpus)
     except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
@@ -125,8 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: Ray did not start ({first}): retry, or pass --address of a running cluster",
               file=sys.stderr)
         return 3
-    summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty(),
-                      progress_every_s=args.progress_every)
+    try:
+        summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty(),
+                          progress_every_s=args.progress_every)
+    except ConfigError as exc:  # the run folder taken by another process since prepare
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if summary is None:
         return 130
     return 1 if summary.get("stopped") else 0

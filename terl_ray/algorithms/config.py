@@ -27,7 +27,7 @@ from terl_ray.algorithms.pderl.config import (PDERL_OTHER_TASKS, PDERL_TASK_DEFA
 from terl_ray.algorithms.rllib.config import SAC_REPLAYS, RLlibConfig, validate_rllib
 from terl_ray.algorithms.terl.config import COPY_RULES, PSOConfig, TERLConfig, validate_terl
 from terl_ray.core.config import (TD3_PRECISIONS, ConfigError, ResourceConfig, TD3Config, fail, field_help,
-                                  from_dict, load_yaml, merge, parse_set, replace, task_name, to_dict,
+                                  from_dict, load_yaml, merge, parse_set, replace, set_dotted, task_name, to_dict,
                                   validate_resources, validate_td3)
 
 SCHEDULES = ("sequential", "parallel")
@@ -154,11 +154,7 @@ def run_config(data: dict[str, Any] | None = None, **overrides: Any) -> RunConfi
     """
     merged = copy.deepcopy(dict(data or {}))  # never write into the caller's nested dicts
     for key, value in overrides.items():
-        node = merged
-        parts = key.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
+        set_dotted(merged, key, value)
     return validate(from_dict(RunConfig, merged))
 
 

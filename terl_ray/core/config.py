@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import math
 import textwrap
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -236,12 +237,15 @@ def _coerce(path: str, ftype: Any, value: Any) -> Any:
             _fail(path, value, "give a whole number")
         return int(value)
     if base == "float":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            try:
-                return float(value)  # YAML reads "3e-4" as a string
-            except (TypeError, ValueError):
-                _fail(path, value, "give a number")
-        return float(value)
+        if isinstance(value, bool):
+            _fail(path, value, "give a number, not true/false")
+        try:
+            out = float(value)  # YAML reads "3e-4" as a string
+        except (TypeError, ValueError):
+            _fail(path, value, "give a number")
+        if not math.isfinite(out):
+            _fail(path, value, "give a finite number")
+        return out
     if base == "str":
         if not isinstance(value, str):
             _fail(path, value, "give a string")
@@ -278,12 +282,18 @@ def from_dict(cls: type, data: dict[str, Any] | None, path: str = "") -> Any:
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping, with a clear error if the file is missing or unreadable."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"config file {str(p)!r} is a folder: give the path of a YAML file")
     if not p.is_file():
         raise ConfigError(f"config file {str(p)!r} does not exist: check the path")
     try:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {str(p)!r} is not valid YAML: {str(exc).splitlines()[0]}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {str(p)!r} is not a text file (not UTF-8): give a YAML file") from exc
+    except OSError as exc:
+        raise ConfigError(f"config file {str(p)!r} cannot be read ({exc.strerror or exc}): check its permissions") from exc
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -305,15 +315,30 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 def parse_set(items: list[str]) -> dict[str, Any]:
     """``--set FIELD=VALUE`` items as dotted overrides (each value read as YAML). Raises
     ConfigError for an item without ``=``."""
-    import yaml
-
     out: dict[str, Any] = {}
     for item in items:
-        if "=" not in item:
+        if "=" not in item or not item.split("=", 1)[0].strip():
             raise ConfigError(f"--set {item!r} is invalid: write FIELD=VALUE, e.g. --set td3.batch_size=128")
         k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+        try:
+            out[k.strip()] = yaml.safe_load(v)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {item!r}: the value is not valid YAML ({str(exc).splitlines()[0]}): "
+                              "quote it, e.g. --set 'td3.hidden_sizes=[256, 256]'") from None
     return out
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """Write ``value`` at the dotted field ``key`` (``td3.batch_size``) of a nested config
+    dict, creating sections as needed. Raises ConfigError where a part of the path names
+    a field that is not a section (``td3.batch_size.x``)."""
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{key} is invalid: {'.'.join(parts[:i + 1])} is a field, not a section of the config")
+    node[parts[-1]] = value
 
 
 def field_help(cls: type) -> dict[str, str]:
@@ -341,6 +366,7 @@ __all__ = [
     "merge",
     "parse_set",
     "replace",
+    "set_dotted",
     "task_name",
     "task_settings",
     "to_dict",

@@ -1,7 +1,8 @@
 """Environments: the paper's nine tasks, checks on spaces, and seeding.
 
-Any gymnasium id with a continuous (Box) action space is accepted. Unknown ids and
-discrete action spaces are refused with one clear line, before any expensive work.
+Any gymnasium id with a continuous (Box) action space is accepted, written whole (with
+its version). Unknown or unversioned ids and discrete action spaces are refused with one
+clear line, before any expensive work.
 """
 
 from __future__ import annotations
@@ -69,25 +70,30 @@ def _make_raw(env_id: str, **kwargs) -> gym.Env:
         raise ConfigError(f"environment {env_id!r} needs a missing package ({exc}): pip install terl_ray") from exc
 
 
-def check_env(env_id: str) -> EnvSpec:
-    """Validate an environment id and return its :class:`EnvSpec`.
+def check_env(env_id: str, who: str = "TERL (TD3)") -> EnvSpec:
+    """Validate an environment id and return its :class:`EnvSpec`. ``who``: the method the
+    refusals name (the RLlib baselines run on the same tasks and refuse the same spaces).
 
     Raises:
-        ConfigError: unknown id, missing dependency, or a non-Box action space.
+        ConfigError: unknown or unversioned id, missing dependency, or a non-Box action space.
     """
     env = _make_raw(env_id)
     try:
+        picked = env.spec.id if env.spec is not None else None
+        if picked is not None and picked != env_id.split(":")[-1]:
+            raise ConfigError(f"environment {env_id!r} names no version (gymnasium would pick {picked!r}): give the "
+                              f"whole id, e.g. {picked!r}, so that the run records the task it ran")
         a, o = env.action_space, env.observation_space
         if not isinstance(a, gym.spaces.Box):
             raise ConfigError(
-                f"environment {env_id!r} has a {type(a).__name__} action space: TERL (TD3) needs a "
+                f"environment {env_id!r} has a {type(a).__name__} action space: {who} needs a "
                 "continuous Box action space, e.g. Pendulum-v1 or Hopper-v5"
             )
         if not np.all(np.isfinite(a.low)) or not np.all(np.isfinite(a.high)):
-            raise ConfigError(f"environment {env_id!r} has an unbounded action space: TD3 needs finite bounds")
+            raise ConfigError(f"environment {env_id!r} has an unbounded action space: {who} needs finite bounds")
         if not isinstance(o, gym.spaces.Box) or len(o.shape) != 1:
             raise ConfigError(
-                f"environment {env_id!r} has observation space {o}: TERL needs a flat Box observation "
+                f"environment {env_id!r} has observation space {o}: {who} needs a flat Box observation "
                 "(wrap it with gymnasium.wrappers.FlattenObservation)"
             )
         return EnvSpec(

@@ -78,6 +78,29 @@ def default_out(cfg: RunSettings) -> Path:
     return Path("runs") / f"{cfg.env}-{cfg.algo}-s{cfg.seed}-{stamp}"
 
 
+def hold_run_dir(run_dir: str | Path) -> int:
+    """Hold the run folder for this process: an exclusive ``flock`` on the folder itself,
+    kept until the returned descriptor is closed (``os.close``), and dropped by the system
+    when the process ends however it ends (no stale lock file). Raises ConfigError when
+    another process holds it: a run or trial still writing there, which a resume would
+    otherwise cut back under it. Without ``fcntl`` (not POSIX) nothing is locked: the
+    descriptor is then of ``os.devnull``."""
+    from terl_ray.core.config import ConfigError
+
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return os.open(os.devnull, os.O_RDONLY)
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise ConfigError(f"run folder {str(run_dir)!r} is being written by another process (a run or Tune "
+                          "trial still going): let it finish, or stop it (Ctrl-C) before resuming it") from None
+    return fd
+
+
 def events_path(run_dir: str | Path) -> Path | None:
     """A run folder's event log: ``events.jsonl``, else ``events.jsonl.gz`` (how result
     folders committed to a repository keep it), else None."""

@@ -80,6 +80,12 @@ def _stopped_on_error(run_dir: Path) -> bool:
 def new_run_dir(run_dir: Path, flag: str = "--out") -> Path:
     """Create a fresh run folder; an existing one that holds anything is refused
     (ConfigError naming ``flag``): a run folder is never overwritten."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"{flag} {str(run_dir)!r} is a file, not a folder: give a fresh folder path")
+    inside = next((p for p in run_dir.parents if (p / "config.yaml").is_file() and (p / "events.jsonl").exists()), None)
+    if inside is not None:
+        raise ConfigError(f"{flag} {str(run_dir)!r} lies inside the run folder {str(inside)!r}: give a folder "
+                          "outside any run")
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError(
             f"{flag} {str(run_dir)!r} already holds a run: pass --resume {run_dir} to continue it, or a fresh {flag}"
@@ -126,8 +132,11 @@ def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> 
 
     from terl_ray.core.checkpoints import checkpoint_config, choose, probe, step_of
 
+    from terl_ray.core.outputs import hold_run_dir
+
     if not run_dir.is_dir():
         raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder")
+    os.close(hold_run_dir(run_dir))  # refused while another process writes it (execute holds it again)
     if (run_dir / "summary.json").exists() and not _stopped_on_error(run_dir):
         raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
     choice = choose(run_dir, trust=trust)
@@ -157,6 +166,37 @@ def prepare_new(cfg: RunConfig, out: Path | None) -> Prepared:
     check_precision(cfg)
     run_dir = new_run_dir(out if out is not None else default_out(cfg))
     return Prepared(cfg, run_dir, None, 0, spec=spec)
+
+
+def no_update_note(cfg: RunConfig) -> str | None:
+    """A warning for a run that can make no gradient update (``td3.learning_starts`` at or
+    past ``total_steps``): allowed (a smoke test of the plumbing may want it), said aloud."""
+    if runs_on(cfg.algo, "rllib") or cfg.td3.learning_starts < cfg.total_steps:
+        return None
+    return (f"warning: td3.learning_starts = {cfg.td3.learning_starts} is not below total_steps = "
+            f"{cfg.total_steps}: this run makes no gradient update (lower td3.learning_starts to train)")
+
+
+def check_gpu(cfg: RunConfig) -> None:
+    """A GPU the config asks for (``td3.device: cuda``, ``resources.gpus_per_individual >
+    0``) where the run would find none: on this machine, i.e. in this process or on a local
+    Ray it starts (a cluster's workers may have GPUs the driver lacks, so a run that joins
+    one is not checked). Raises ConfigError before Ray starts, instead of a learner that fails
+    on its worker or a Ray that waits for a GPU forever."""
+    if runs_on(cfg.algo, "rllib"):
+        return
+    wants = cfg.td3.device.startswith("cuda") or cfg.resources.gpus_per_individual > 0
+    if not wants:
+        return
+    import torch
+
+    if torch.cuda.is_available():
+        return
+    field, value = (("td3.device", cfg.td3.device) if cfg.td3.device.startswith("cuda")
+                    else ("resources.gpus_per_individual", cfg.resources.gpus_per_individual))
+    raise ConfigError(f"{field} = {value!r} asks for a GPU, but this machine has none (torch sees no CUDA "
+                      "device): run on the CPU (td3.device: cpu, resources.gpus_per_individual: 0), or join a "
+                      "cluster with GPUs (--address)")
 
 
 def check_precision(cfg: RunConfig) -> None:
@@ -206,6 +246,25 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     ``stop_after_iterations``), in which case a checkpoint has been written and
     ``--resume`` continues the run.
     """
+    from terl_ray.core.outputs import hold_run_dir
+
+    mode = "off" if quiet else {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
+    if mode not in ("bar", "lines", "off"):
+        raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
+    cfg, run_dir = prep.cfg, prep.run_dir
+    spec = prep.spec if prep.spec is not None else check_env(cfg.env)  # resolved once, passed down
+    lock = hold_run_dir(run_dir)  # one writer per run folder, for as long as this call runs
+    try:
+        return _execute(prep, cfg, run_dir, spec, mode, stop_after_iterations, on_events, scheduling,
+                        coordinator_sinks, local, progress_every_s, quiet)
+    finally:
+        os.close(lock)
+
+
+def _execute(prep: Prepared, cfg: RunConfig, run_dir: Path, spec: EnvSpec, mode: str,
+             stop_after_iterations: int | None, on_events: Any, scheduling: Any, coordinator_sinks: Any,
+             local: bool, progress_every_s: float, quiet: bool) -> dict | None:
+    """The body of :func:`execute`, with the run folder held."""
     import threading
 
     from terl_ray.core.outputs import (RunOutputs, finish_run, plot_learning_curve, read_events,
@@ -213,11 +272,6 @@ def execute(prep: Prepared, progress: bool | str | None = True, stop_after_itera
     from terl_ray.core.procinfo import peak_rss_mib
     from terl_ray.core.progress import LineProgress
 
-    mode = "off" if quiet else {True: "bar", False: "lines", None: "off"}.get(progress, progress)  # type: ignore[arg-type]
-    if mode not in ("bar", "lines", "off"):
-        raise ValueError(f"progress = {progress!r} is invalid: use True/'bar', False/'lines' or None/'off'")
-    cfg, run_dir = prep.cfg, prep.run_dir
-    spec = prep.spec if prep.spec is not None else check_env(cfg.env)  # resolved once, passed down
     events_path = run_dir / "events.jsonl"
     if prep.resume_from is not None:
         from terl_ray.core.checkpoints import set_aside
@@ -372,5 +426,5 @@ def best_test_return(events: list[dict]) -> float | None:
     return max(vals, default=None)
 
 
-__all__ = ["PRESETS", "Prepared", "apply_algo", "best_test_return", "check_precision", "default_out", "execute",
-           "init_ray", "new_run_dir", "prepare_new", "prepare_resume", "steps_redone"]
+__all__ = ["PRESETS", "Prepared", "apply_algo", "best_test_return", "check_gpu", "check_precision", "default_out",
+           "execute", "init_ray", "new_run_dir", "no_update_note", "prepare_new", "prepare_resume", "steps_redone"]

@@ -37,7 +37,11 @@ TINY_ARGS = [
 
 
 def cli_args(out: Path, seed: int, algo: str = "terl", ratio: float | None = None) -> list[str]:
-    args = ["--out", str(out), "--seed", str(seed), *TINY_ARGS, "--no-progress"]
+    tiny = list(TINY_ARGS)
+    if algo == "td3":  # TD3 is n = 1: the run CLI refuses another --pop-size
+        i = tiny.index("--pop-size")
+        del tiny[i:i + 2]
+    args = ["--out", str(out), "--seed", str(seed), *tiny, "--no-progress"]
     if algo != "terl":
         args += ["--algo", algo]
     if ratio is not None:
