@@ -35,12 +35,14 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from terl_ray.algorithms.config import RunConfig, run_config
-from terl_ray.core.config import ConfigError, load_yaml, to_dict
+from terl_ray.core.config import ConfigError, load_yaml, set_dotted, to_dict
 
 TOP_KEYS = {"name", "description", "base", "grid", "variants", "smoke", "tune"}
 TUNE_KEYS = {"max_concurrent_trials", "cpus_per_individual", "cpus_driver", "storage_path", "num_to_keep"}
@@ -100,14 +102,57 @@ def result_name(cfg: RunConfig, variant: str | None = None) -> str:
     return f"{variant}-s{cfg.seed}"
 
 
-def _set_dotted(d: dict, key: str, value: Any) -> None:
-    parts = key.split(".")
-    node = d
-    for p in parts[:-1]:
-        node = node.setdefault(p, {})
-        if not isinstance(node, dict):
-            raise ConfigError(f"{key}: {p} is not a section of the config")
-    node[parts[-1]] = value
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+#: Per ``tune:`` option: whether a value is allowed, and what is (the error's fix).
+TUNE_CHECKS = {
+    "max_concurrent_trials": (lambda v: v is None or (_whole(v) and v >= 1),
+                              "use a positive whole number of trials, or null for as many as the cluster holds"),
+    "num_to_keep": (lambda v: _whole(v) and v >= 1, "use a whole number of Tune checkpoints >= 1 (default 2)"),
+    "cpus_per_individual": (lambda v: _number(v) and v > 0, "use a positive CPU count such as 1.0 or 0.18"),
+    "cpus_driver": (lambda v: _number(v) and v >= 0, "use a non-negative CPU count such as 0.1"),
+    "storage_path": (lambda v: v is None or (isinstance(v, str) and v.strip() != ""),
+                     "give a folder path such as runs/tune (or leave it out: --storage, else runs/tune)"),
+}
+
+
+def check_folder_name(where: str, what: str, name: Any) -> None:
+    """``name`` is one plain folder name (no '/', no spaces around, not ``.`` or ``..``):
+    it cannot put a folder outside its parent. A whole number reads as its digits
+    (``name: 2024``). Raises ConfigError."""
+    text = str(name) if _whole(name) else name
+    if (not isinstance(text, str) or not text or "/" in text or (os.altsep and os.altsep in text)
+            or text.strip() != text or text in (".", "..") or "\0" in text):
+        raise ConfigError(f"{where}: {what} {name!r} must be a plain folder name (no '/', not '.' or '..', "
+                          "no spaces around): it names the folder the results go to")
+
+
+def _nest_dotted(where: str, base: dict) -> dict:
+    """``base`` with its dotted keys (``td3.batch_size: 64``, as in ``--set`` and in variants)
+    written into their sections; a field given both ways is refused."""
+    nested = {k: copy.deepcopy(v) for k, v in base.items() if not (isinstance(k, str) and "." in k)}
+    for key, value in base.items():
+        if not (isinstance(key, str) and "." in key):
+            continue
+        node: Any = nested
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                break
+            node = node[part]
+        else:
+            raise ConfigError(f"{where}: base sets {key} twice, as {key} and inside its section "
+                              f"{key.split('.')[0]}: set it once")
+        try:
+            set_dotted(nested, key, copy.deepcopy(value))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: base: {exc}") from None
+    return nested
 
 
 def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
@@ -124,6 +169,9 @@ def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
     variants = data.get("variants")
     if not isinstance(base, dict) or not isinstance(grid, dict) or not isinstance(tune_opts, dict):
         raise ConfigError(f"{where}: base, grid and tune must be mappings")
+    base = _nest_dotted(where, base)  # dotted fields in base, as in variants and --set
+    if data.get("name"):  # else the file's stem
+        check_folder_name(where, "name", data["name"])
     if variants is not None and (not isinstance(variants, dict) or not variants
                                  or not all(isinstance(v, dict) for v in variants.values())):
         raise ConfigError(f"{where}: variants must map names to mappings of dotted fields, "
@@ -134,6 +182,10 @@ def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
     bad = sorted(set(tune_opts) - TUNE_KEYS)
     if bad:
         raise ConfigError(f"{where}: unknown tune option {bad[0]!r}: valid are {', '.join(sorted(TUNE_KEYS))}")
+    for key, value in tune_opts.items():
+        ok, fix = TUNE_CHECKS[key]
+        if not ok(value):
+            raise ConfigError(f"{where}: tune.{key} = {value!r} is invalid: {fix}")
     for k, v in grid.items():
         if not isinstance(v, list) or not v:
             raise ConfigError(f"{where}: grid.{k} must be a non-empty list of values")
@@ -148,14 +200,14 @@ def load_experiment(path: str | Path, smoke: bool = False) -> Experiment:
             raise ConfigError(f"{where}: variant {vname!r} sets {overlap[0]}, which grid also sets: set it in one place")
     for combo in itertools.product(*(grid[k] for k in keys)):
         for vname, vfields in (variants or {None: {}}).items():  # variants vary fastest
-            d = copy.deepcopy(base)  # _set_dotted writes into nested sections: never into base's
+            d = copy.deepcopy(base)  # set_dotted writes into nested sections: never into base's
             for k, v in vfields.items():
-                _set_dotted(d, k, v)
+                set_dotted(d, k, v)
             for k, v in zip(keys, combo):
-                _set_dotted(d, k, v)
+                set_dotted(d, k, v)
             if smoke:
                 for k, v in {**SMOKE, **smoke_over}.items():
-                    _set_dotted(d, k, v)
+                    set_dotted(d, k, v)
             label = ", ".join(([f"variant {vname}"] if vname else []) + [f"{k}={v}" for k, v in zip(keys, combo)])
             try:
                 cfg = run_config(d)

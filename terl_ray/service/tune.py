@@ -47,6 +47,7 @@ from pathlib import Path
 from terl_ray.algorithms.registry import runs_on
 from terl_ray.algorithms.config import RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
+from terl_ray.core.envs import check_env
 from terl_ray.service.experiment import Experiment, load_experiment, trial_name
 from terl_ray.service.trials import restore_trial, trial_bundles, trial_reporter
 
@@ -383,8 +384,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_trials(where: str, trials: list[RunConfig], local_ray: bool = True) -> None:
+    """What ``python -m terl_ray.run`` checks of a config before Ray starts, for every trial:
+    its environment (:func:`~terl_ray.core.envs.check_env`, once per distinct env: a known,
+    versioned id with a continuous action space), its ``td3.precision`` on this machine
+    (:func:`~terl_ray.service.driver.check_precision`) and, for a local Ray (``local_ray``),
+    a GPU it asks for (:func:`~terl_ray.service.driver.check_gpu`). Raises ConfigError naming
+    the trial."""
+    from terl_ray.service.driver import check_gpu, check_precision
+
+    seen: set[str] = set()
+    for c in trials:
+        try:
+            if c.env not in seen:
+                check_env(c.env)
+                seen.add(c.env)
+            check_precision(c)
+            if local_ray:
+                check_gpu(c)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: trial {trial_name(c)}: {exc}") from None
+
+
 def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Path]:
     args = build_parser().parse_args(argv)
+    if args.num_cpus < 1:
+        raise ConfigError(f"--num-cpus {args.num_cpus} is invalid: give at least 1 CPU for the local Ray")
     exp = load_experiment(args.config, smoke=args.smoke)
     default_cpi = float(exp.tune.get("cpus_per_individual", 1.0))
     trials = []
@@ -418,6 +443,8 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
         if not exp_dir.is_dir():
             raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
         return args, exp, storage
+    # --export runs nothing (above): results stay exportable where the env or bf16 is not.
+    check_trials(Path(args.config).name, exp.trials, local_ray=not (args.address or os.environ.get("RAY_ADDRESS")))
     if args.resume and not started:
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
     if not args.resume and not args.dry_run and started:
