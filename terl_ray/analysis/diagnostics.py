@@ -22,14 +22,15 @@ counted twice; updates an individual lost to a restore (``restore`` records) are
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
-import yaml
 
-from terl_ray.analysis.results import BUDGET_TOLERANCE, _run_dirs, run_info
+from terl_ray.analysis.results import (BUDGET_TOLERANCE, NoRunsError, RepeatedRunError, RunFolderError, _read_yaml,
+                                       _run_dirs, read_run_events, run_info)
 from terl_ray.algorithms.config import COPY_RULES  # the two readings of the stage-2 copy (docs/algorithm.md)
 
 #: The algorithms whose event log has Algorithm 1's records (TD3 is TERL with n = 1).
@@ -76,7 +77,7 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
     and mean fitness). ``updates_b_vs_td3`` is filled by :func:`diagnostics_table` (it needs
     the TD3 runs of the task).
     """
-    from terl_ray.core.outputs import events_path, read_events
+    from terl_ray.core.outputs import events_path
 
     p = Path(run_dir)
     ev_path = events_path(p)
@@ -85,7 +86,7 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, Any] | None:
     info = run_info(p)
     if info["algorithm"] not in ALGORITHMS:
         return None
-    recs = read_events(ev_path)
+    recs = read_run_events(ev_path)
     n = max([len(r["B"]) for r in recs if r.get("kind") == "evaluation" and "B" in r] or [0])
     if not n:
         n = 1 if math.isnan(info["pop_size"]) else int(info["pop_size"])
@@ -224,18 +225,32 @@ def copy_counts(events: list[dict], copy_rule: str = "population_best") -> dict[
 
 def copy_rule_table(*paths: str | Path) -> pd.DataFrame:
     """:func:`copy_counts` of every TERL run under ``paths`` (run or experiment folders):
-    env, seed, the run's own rule, copies logged, copies under each rule, run_dir."""
-    from terl_ray.core.outputs import events_path, read_events
+    env, seed, the run's own rule, copies logged, copies under each rule, run_dir. Other
+    methods' runs are passed over; a TERL run whose event log is missing, cannot be read or
+    does not replay (:func:`copy_counts`) raises :class:`RunFolderError` naming it (a table
+    without it would read as complete)."""
+    from terl_ray.core.outputs import events_path
 
     rows = []
     for r in _run_dirs(paths):
         info = run_info(r)
-        ev_path = events_path(Path(r))
-        if info["algorithm"] != "terl" or ev_path is None:
+        if info["algorithm"] != "terl":
             continue
-        cfg = yaml.safe_load((Path(r) / "config.yaml").read_text()) or {}
-        rule = (cfg.get("terl") or {}).get("copy_rule", "population_best")
-        c = copy_counts(read_events(ev_path), rule)
+        ev_path = events_path(Path(r))
+        if ev_path is None:
+            raise RunFolderError(f"{r}: a TERL run without its event log (events.jsonl or events.jsonl.gz): its "
+                                 "copies into b cannot be counted; restore the log or move the run folder out of "
+                                 "the paths given")
+        terl = _read_yaml(Path(r) / "config.yaml").get("terl")
+        rule = (terl if isinstance(terl, dict) else {}).get("copy_rule", "population_best")
+        if rule not in COPY_RULES:
+            raise RunFolderError(f"{r}/config.yaml: terl.copy_rule = {rule!r} is none of {', '.join(COPY_RULES)}")
+        events = read_run_events(ev_path)
+        try:
+            c = copy_counts(events, rule)
+        except (KeyError, TypeError, ValueError) as exc:  # not a TERL log of its rule, or torn records
+            why = f"an evaluation record lacks {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise RunFolderError(f"{ev_path}: {why}: its copies into b cannot be counted") from exc
         rows.append({"env": info["env"], "seed": info["seed"], "variant": info["variant"], "copy_rule": rule,
                      "logged": c["logged"], "population_best": c["population_best"], "own_best": c["own_best"],
                      "run_dir": str(r)})
@@ -452,7 +467,17 @@ __all__ = ["ALGORITHMS", "COLUMNS", "COPY_RULES", "OUTCOME_COLUMNS", "OUTCOME_DI
            "outcome_markdown", "outcome_runs", "outcome_table", "run_diagnostics"]
 
 
+def _unlogged_runs(paths: Sequence[str | Path]) -> list[str]:
+    """The TERL/TD3 run folders under ``paths`` without an event log (which
+    :func:`diagnostics_table` passes over): the CLI names them."""
+    from terl_ray.core.outputs import events_path
+
+    return [str(r) for r in _run_dirs(paths) if events_path(r) is None and run_info(r)["algorithm"] in ALGORITHMS]
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``python -m terl_ray.analysis.diagnostics PATHS [--copies]``: the table on stdout; a
+    path without runs, or a run folder that cannot be read, is one line on stderr, exit 2."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m terl_ray.analysis.diagnostics",
@@ -461,15 +486,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--copies", action="store_true",
                    help="the copies into b each terl.copy_rule makes on each TERL log, instead of the diagnostics")
     args = p.parse_args(argv)
+    try:
+        if args.copies:
+            df = copy_rule_table(*args.paths)
+            if df.empty:
+                raise NoRunsError(f"no TERL run under {', '.join(args.paths)}: --copies counts the copies into b "
+                                  "by replaying TERL's event logs only (leave it out for the TERL/TD3 diagnostics)")
+        else:
+            df = diagnostics_table(*args.paths)
+            for r in _unlogged_runs(args.paths):
+                print(f"note: {r}: a TERL/TD3 run without an event log (events.jsonl or events.jsonl.gz), left "
+                      "out of the table", file=sys.stderr)
+    except (NoRunsError, RepeatedRunError, RunFolderError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.copies:
-        df = copy_rule_table(*args.paths)
         print("| environment | variant | seed | run's rule | copies logged | population_best | own_best |")
         print("|---|---|---:|---|---:|---:|---:|")
         for row in df.itertuples():
             print(f"| {row.env} | {row.variant} | {row.seed} | {row.copy_rule} | {row.logged} | "
                   f"{row.population_best} | {row.own_best} |")
     else:
-        print(markdown(diagnostics_table(*args.paths)), end="")
+        print(markdown(df), end="")
     return 0
 
 

@@ -72,7 +72,7 @@ from terl_ray.analysis.diagnostics import OUTCOME_COLUMNS, SPLIT_COLUMNS, copy_s
 from terl_ray.analysis.diagnostics import markdown as diagnostics_markdown
 from terl_ray.analysis.diagnostics import outcome_runs, outcome_markdown, outcome_table
 from terl_ray.analysis import stats
-from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, final_returns, is_run_dir, list_runs, load_runs, pooled_settings, refuse_repeated_runs, to_parquet
+from terl_ray.analysis.results import ABLATIONS, BUDGET_TOLERANCE, STAGE_ABLATIONS, NoRunsError, RepeatedRunError, RunFolderError, final_returns, is_run_dir, list_runs, load_runs, pooled_settings, read_run_events, refuse_repeated_runs, to_parquet
 
 #: The paper's task order (Table 2); other environments follow alphabetically.
 PAPER_ENV_ORDER = ["HalfCheetah", "Swimmer", "Reacher", "Hopper", "Ant", "Walker2d",
@@ -1058,7 +1058,7 @@ def schedule_notes(runs: pd.DataFrame) -> list[str]:
     population after the last tested champion was chosen (from the runs' event logs), so that
     every test ran an actor made by the operators alone: such a table checks the schedule, it
     does not compare the methods."""
-    from terl_ray.core.outputs import events_path, read_events
+    from terl_ray.core.outputs import events_path
 
     found: dict[tuple[str, str], list[tuple[int | None, int | None, int]]] = {}
     for _, r in runs.iterrows():
@@ -1068,7 +1068,7 @@ def schedule_notes(runs: pd.DataFrame) -> list[str]:
         if ev is None:
             continue
         first_inj, last_test = None, None
-        for rec in read_events(ev):
+        for rec in read_run_events(ev):
             if rec.get("kind") == "generation" and rec.get("injected") is not None and first_inj is None:
                 first_inj = (int(rec["generation"]), int(rec["t"]))
             elif rec.get("kind") == "test" and rec.get("actor", "champion") == "champion":
@@ -1613,10 +1613,36 @@ def write_report(rep: Report, out_dir: str | Path) -> dict[str, Path]:
     return written
 
 
+class OutDirError(ValueError):
+    """The report's folder cannot be (or must not be) written: one line naming it and the fix."""
+
+
+def check_out_dir(out_dir: str | Path) -> Path:
+    """Refuse, before any work, a report folder that :func:`write_report` could not make or
+    must not write into: an existing file (or a file where one of its parent folders would
+    be), and a run folder (the report's files would be mixed into a run's results). A
+    folder holding an older report is fine: its files are replaced. Returns the path."""
+    out = Path(out_dir)
+    fix = "give a folder of its own for the report (made if missing), e.g. --out report"
+    if out.exists() and not out.is_dir():
+        raise OutDirError(f"--out {str(out)!r} is a file, not a folder: {fix}")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutDirError(f"--out {str(out)!r}: {str(parent)!r} is a file, not a folder: {fix}")
+            break
+    if is_run_dir(out):
+        raise OutDirError(f"--out {str(out)!r} is a run folder (it holds config.yaml and tests.csv): the report's "
+                          f"files would be mixed into a run's results; {fix}")
+    return out
+
+
 def make_report(paths: Sequence[str | Path], out_dir: str | Path, reps: int = stats.BOOTSTRAP_REPS,
                 seed: int = stats.BOOTSTRAP_SEED, seeds: Sequence[int] | None = None,
                 envs: Sequence[str] | None = None) -> dict[str, Path]:
-    """Load, build and write; returns the files written."""
+    """Check the report folder (:func:`check_out_dir`), load, build and write; returns the
+    files written."""
+    check_out_dir(out_dir)
     return write_report(build(*paths, reps=reps, seed=seed, seeds=seeds, envs=envs), out_dir)
 
 
@@ -1646,9 +1672,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --envs names no environment; write e.g. --envs Hopper-v5,Walker2d-v5", file=sys.stderr)
         return 2
     try:
+        # make_report checks --out (check_out_dir) before it loads any run
         written = make_report(args.runs, args.out, reps=args.bootstrap_reps, seed=args.bootstrap_seed,
                               seeds=seeds, envs=envs)
-    except (NoRunsError, RepeatedRunError, FileNotFoundError) as exc:
+    except (OutDirError, NoRunsError, RepeatedRunError, RunFolderError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"report: {len(written)} files in {args.out}; open {written['report']}")

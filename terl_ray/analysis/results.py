@@ -78,6 +78,24 @@ class RepeatedRunError(ValueError):
     """The paths given to :func:`load_runs` hold one run twice (a results folder and its copy)."""
 
 
+class RunFolderError(ValueError):
+    """A run folder's ``config.yaml``, ``tests.csv`` or event log cannot be read (bad YAML,
+    a table without its columns, a damaged gzip, ...). The message is one line naming the
+    file and the fix; the CLIs print it and exit 2."""
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (YAML's and pandas' span several)."""
+    problem, mark = getattr(exc, "problem", None), getattr(exc, "problem_mark", None)
+    if problem and mark is not None:  # yaml.MarkedYAMLError: its own words and where
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+#: How to get past a run folder that cannot be read (the end of every RunFolderError).
+_FIX = "restore the file (e.g. `git checkout` it) or move the run folder out of the paths given"
+
+
 # --------------------------------------------------------------------------- discovery
 
 
@@ -152,11 +170,68 @@ def _ratio_label(ratio: float | None) -> str:
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
+    """A run's config.yaml as a dict ({} for an empty file); :class:`RunFolderError` if it
+    cannot be read or is not a mapping."""
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{str(path)!r} is not a readable YAML config: {exc}") from exc
-    return data if isinstance(data, dict) else {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise RunFolderError(f"{path} is not a readable YAML config ({_one_line(exc)}): {_FIX}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise RunFolderError(f"{path} holds a YAML {type(data).__name__}, not a run's config (a mapping of "
+                             f"fields such as algo, env, seed): {_FIX}")
+    return data
+
+
+#: The numeric columns of a tests.csv, and whether each is a whole number in every row (a
+#: return is logged as null, read as NaN, where it was not finite).
+_TEST_NUMBERS = {"t": True, "stage": True, "individual": True, "return_mean": False, "return_std": False,
+                 "wall_time": False}
+
+
+def read_tests(path: str | Path) -> pd.DataFrame:
+    """A run's ``tests.csv`` with its numeric columns as numbers; :class:`RunFolderError`
+    (naming the file) if it cannot be parsed, lacks ``t`` or ``return_mean``, or holds a
+    value that is not a number where one belongs (``t``, ``stage`` and ``individual``: a
+    whole number in every row)."""
+    p = Path(path)
+    try:
+        tests = pd.read_csv(p)
+    except pd.errors.EmptyDataError as exc:
+        raise RunFolderError(f"{p} is empty (a run writes its header at the first test): {_FIX}") from exc
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise RunFolderError(f"{p} is not a readable CSV table ({_one_line(exc)}): {_FIX}") from exc
+    missing = {"t", "return_mean"} - set(tests.columns)
+    if missing:
+        raise RunFolderError(f"{p} lacks column(s) {', '.join(sorted(missing))} (has "
+                             f"{', '.join(map(str, tests.columns)) or 'none'}): not a run's test table; {_FIX}")
+    for col, whole in _TEST_NUMBERS.items():
+        if col not in tests:
+            continue
+        num = pd.to_numeric(tests[col], errors="coerce")
+        bad = num.isna() & tests[col].notna()  # a word where a number belongs
+        if whole:
+            bad |= num.isna() | (num != num.round())
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])  # line row + 2 of the file (after its header)
+            raise RunFolderError(f"{p}, line {row + 2}: {col} = {tests[col].iloc[row]!r} is not "
+                                 f"{'a whole number' if whole else 'a number'}: {_FIX}")
+        tests[col] = num
+    return tests
+
+
+def read_run_events(path: str | Path) -> list[dict]:
+    """:func:`terl_ray.core.outputs.read_events` of a run's event log, a damaged file
+    (a cut-off or corrupt gzip, bytes that are not UTF-8) raising :class:`RunFolderError`."""
+    import zlib
+
+    from terl_ray.core.outputs import read_events
+
+    try:
+        return read_events(path)
+    except (OSError, EOFError, UnicodeDecodeError, zlib.error) as exc:
+        raise RunFolderError(f"{path}: the event log cannot be read ({_one_line(exc)}): {_FIX}") from exc
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -174,21 +249,38 @@ def stage2_start(run_dir: str | Path) -> int | None:
     result folders keep it). A run folder without an event log (e.g. a baseline) falls back
     to the first test taken in stage 2, if any.
     """
-    from terl_ray.core.outputs import events_path, read_events
+    from terl_ray.core.outputs import events_path
 
     p = Path(run_dir)
     ev_path = events_path(p)
     if ev_path is not None:
-        for rec in read_events(ev_path):
+        for rec in read_run_events(ev_path):
             if rec.get("kind") == "stage" and int(rec.get("stage", 0)) == 2:
                 return int(rec["t"])
         return None
     tests = p / "tests.csv"
     if tests.is_file():
-        df = pd.read_csv(tests)
+        df = read_tests(tests)
         if "stage" in df and (df["stage"] == 2).any():
             return int(df.loc[df["stage"] == 2, "t"].min())
     return None
+
+
+def _config_number(value: Any, field: str, path: Path, whole: bool = False) -> float | None:
+    """A number from a run's config (or summary): None stays None, anything else that is not
+    a number raises :class:`RunFolderError` naming the field."""
+    if value is None:
+        return None
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        x = float(value)
+        if whole and not x.is_integer():
+            raise ValueError
+    except (TypeError, ValueError):
+        raise RunFolderError(f"{path}: {field} = {value!r} is not {'a whole number' if whole else 'a number'}: "
+                             f"{_FIX}") from None
+    return x
 
 
 def run_info(run_dir: str | Path) -> dict[str, Any]:
@@ -204,17 +296,23 @@ def run_info(run_dir: str | Path) -> dict[str, Any]:
     if isinstance(cfg.get(section), dict) and "pop_size" in cfg[section]:
         pop = cfg[section]["pop_size"]
     seed = cfg.get("seed", summary.get("seed"))
+    where = p / "config.yaml"
+    seed = _config_number(seed, "seed", where, whole=True)
+    ratio = _config_number(ratio, "terl.ratio", where)
+    pop = _config_number(pop, "pop_size", where)
+    total = _config_number(cfg.get("total_steps"), "total_steps", where)
+    test_every = _config_number(terl.get("test_every"), "terl.test_every", where)
     s2 = stage2_start(p)
     return {
         "run_dir": str(p),
         "algorithm": str(algo),
-        "variant": variant_name(str(algo), None if ratio is None else float(ratio), terl.get("copy_rule")),
+        "variant": variant_name(str(algo), ratio, terl.get("copy_rule")),
         "env": str(cfg.get("env", summary.get("env", "unknown"))),
         "seed": None if seed is None else int(seed),
-        "pop_size": np.nan if pop is None else float(pop),
-        "ratio": np.nan if ratio is None else float(ratio),
-        "total_steps": np.nan if cfg.get("total_steps") is None else float(cfg["total_steps"]),
-        "test_every": np.nan if terl.get("test_every") is None else float(terl["test_every"]),
+        "pop_size": np.nan if pop is None else pop,
+        "ratio": np.nan if ratio is None else ratio,
+        "total_steps": np.nan if total is None else total,
+        "test_every": np.nan if test_every is None else test_every,
         "stage2_t": np.nan if s2 is None else float(s2),
         "complete": (p / "summary.json").is_file(),
     }
@@ -223,10 +321,7 @@ def run_info(run_dir: str | Path) -> dict[str, Any]:
 def load_run(run_dir: str | Path) -> pd.DataFrame:
     """The tidy frame (:data:`COLUMNS`) of one run folder; empty if it has no test yet."""
     info = run_info(run_dir)
-    tests = pd.read_csv(Path(info["run_dir"]) / "tests.csv")
-    missing = {"t", "return_mean"} - set(tests.columns)
-    if missing:
-        raise ValueError(f"{info['run_dir']}/tests.csv lacks column(s) {sorted(missing)}: not a run's test table")
+    tests = read_tests(Path(info["run_dir"]) / "tests.csv")
     n = len(tests)
     out = pd.DataFrame({
         "algorithm": [info["algorithm"]] * n,
@@ -277,11 +372,11 @@ def actors_of_tests(tests: pd.DataFrame, run_dir: Path, info: dict[str, Any]) ->
     of these tells."""
     if "actor" in tests:
         return [str(a) for a in tests["actor"]]
-    from terl_ray.core.outputs import events_path, read_events
+    from terl_ray.core.outputs import events_path
 
     ev_path = events_path(run_dir)
     if ev_path is not None:
-        recs = [r for r in read_events(ev_path) if r.get("kind") == "test"]
+        recs = [r for r in read_run_events(ev_path) if r.get("kind") == "test"]
         if len(recs) == len(tests) and all("actor" in r for r in recs):
             by_key: dict[tuple[int, int], list[str]] = {}
             for r in recs:
@@ -308,8 +403,9 @@ def split_actors(out: pd.DataFrame, tests: pd.DataFrame, run_dir: Path, info: di
     algo = info["algorithm"]
     actors = actors_of_tests(tests.sort_values("t", kind="stable").reset_index(drop=True), run_dir, info)
     if actors is None:
-        raise ValueError(f"{run_dir}: several tests at one step but no way to tell which actor each is "
-                         "(no 'actor' column in tests.csv, no event log): cannot report it")
+        raise RunFolderError(f"{run_dir}: several tests at one step but no way to tell which actor each is "
+                             "(no 'actor' column in tests.csv, no event log that says): cannot report it; "
+                             f"{_FIX}")
     out = out.assign(_actor=actors)
     seen = list(dict.fromkeys(actors))
     primary = next((a for a in PRIMARY_ACTORS if a in seen), seen[0])
@@ -342,7 +438,7 @@ def list_runs(*paths: str | Path) -> pd.DataFrame:
     rows = []
     for d in _run_dirs(paths):
         info = run_info(d)
-        tests = pd.read_csv(d / "tests.csv")
+        tests = read_tests(d / "tests.csv")
         info["num_tests"] = len(tests)
         info["last_t"] = float(tests["t"].max()) if len(tests) else np.nan
         rows.append(info)
@@ -510,6 +606,7 @@ __all__ = [
     "DEFAULT_RATIO",
     "NoRunsError",
     "RepeatedRunError",
+    "RunFolderError",
     "RUN_COLUMNS",
     "final_returns",
     "find_run_dirs",
@@ -518,6 +615,8 @@ __all__ = [
     "load_run",
     "load_runs",
     "pooled_settings",
+    "read_run_events",
+    "read_tests",
     "refuse_repeated_runs",
     "run_info",
     "split_actors",

@@ -660,13 +660,28 @@ def random_policy_score(env_id: str, episodes: int = 10) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m terl_ray.analysis.stats --measure-random ENV...``: an unknown or unusable
+    environment id is one line on stderr, exit 2, before any episode runs."""
     import argparse
+    import sys
 
     p = argparse.ArgumentParser(prog="python -m terl_ray.analysis.stats",
                                 description="Measure the random-policy anchors of the report's normalisation.")
     p.add_argument("--measure-random", nargs="+", metavar="ENV", required=True)
     p.add_argument("--episodes", type=int, default=10)
     args = p.parse_args(argv)
+    if args.episodes < 1:
+        print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    from terl_ray.core.config import ConfigError
+    from terl_ray.core.envs import check_env
+
+    try:  # every id before the first episode, with the run CLI's one-line refusal
+        for env_id in args.measure_random:
+            check_env(env_id)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     for env_id in args.measure_random:
         print(f"{env_id}: {random_policy_score(env_id, args.episodes):.1f} (mean of {args.episodes} episodes)")
     return 0

@@ -529,14 +529,29 @@ def run_rllib(cfg: RunConfig, run_dir: str | Path, resume_from: str | Path | Non
     checkpoint's event count first. ``until_t`` stops early (with a checkpoint) once that
     many steps are done; then nothing is summarised and None is returned, and
     ``resume_from`` = the last checkpoint continues the run. Returns the summary.
-    ``trust_checkpoint``: see :class:`RLlibRun` (a resume is refused without it).
+    ``trust_checkpoint``: see :class:`RLlibRun` (a resume is refused without it). The run
+    holds its folder while it runs (:func:`terl_ray.core.outputs.hold_run_dir`: a folder
+    another process is writing raises ConfigError before anything in it changes).
     """
+    from terl_ray.core.outputs import hold_run_dir
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = hold_run_dir(run_dir)
+    try:
+        return _run_rllib(cfg, run_dir, resume_from, kept_events, on_events, progress, until_t, trust_checkpoint)
+    finally:
+        os.close(lock)
+
+
+def _run_rllib(cfg: RunConfig, run_dir: Path, resume_from: str | Path | None, kept_events: int | None,
+               on_events: Callable[[list[dict], Path], None] | None, progress: bool, until_t: int | None,
+               trust_checkpoint: bool) -> dict | None:
+    """The body of :func:`run_rllib`, with the run folder held."""
     from terl_ray.core.outputs import (EventLog, RunOutputs, finish_run, plot_learning_curve, read_events,
                                        truncate_events, write_config)
 
     cfg = single_agent(cfg)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     events_path = run_dir / "events.jsonl"
     if resume_from is not None:
         if not trust_checkpoint:  # before anything is changed in the run folder
@@ -626,10 +641,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_rllib_env(env_id: str, algo: str):
+    """:func:`terl_ray.core.envs.check_env` of ``env_id`` for the RLlib ``algo`` baseline: the
+    harness runs PPO and SAC on the tasks TERL runs (a flat Box observation, a bounded Box
+    action space: its tests unsquash a Gaussian's mean to the action bounds, as TERL's do),
+    so it refuses what TERL refuses, in words that name the RLlib algorithm. Raises
+    ConfigError (one line); returns the :class:`~terl_ray.core.envs.EnvSpec`."""
+    from terl_ray.core.envs import check_env
+
+    return check_env(env_id, who=f"the RLlib {algo.upper()} baseline (continuous control, as TERL)")
+
+
 def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Path, Path | None]:
     from terl_ray.algorithms.config import run_config
     from terl_ray.core.config import load_yaml
-    from terl_ray.core.envs import check_env
+    from terl_ray.core.checkpoints import candidates
     from terl_ray.core.config import parse_set
     from terl_ray.core.outputs import default_out
 
@@ -640,10 +666,20 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
         if clash:
             raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)}")
         run_dir = Path(args.resume)
-        if not args.trust_checkpoint:
-            raise untrusted(run_dir)
+        # What can be told without reading a pickle first, then the question of trust.
+        if not run_dir.is_dir():
+            raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder" if not run_dir.exists() else
+                              f"--resume {str(run_dir)!r} is a file: give the run folder (it holds checkpoints/)")
+        from terl_ray.core.outputs import hold_run_dir
+
+        os.close(hold_run_dir(run_dir))  # refused while another process writes it
         if (run_dir / "summary.json").exists():
             raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
+        if not candidates(run_dir):
+            raise CheckpointError(f"--resume {str(run_dir)!r}: no checkpoint in {run_dir}/checkpoints; start a "
+                                  "fresh run")
+        if not args.trust_checkpoint:
+            raise untrusted(run_dir)
         # The newest checkpoint that matches its manifest; damaged newer ones are reported.
         choice = choose(run_dir, trust=True, state_file=STATE_FILE)
         for line in choice.lines():
@@ -658,7 +694,7 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
     cfg = run_config(base, **overrides)
     if cfg.algo not in RLLIB_ALGOS:
         raise ConfigError(f"algo = {cfg.algo!r}: give --algo ppo or --algo sac (TD3/TERL: python -m terl_ray.run)")
-    check_env(cfg.env)
+    check_rllib_env(cfg.env, cfg.algo)
     run_dir = Path(args.out) if args.out else default_out(cfg)
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError(f"--out {str(run_dir)!r} already holds a run: pass --resume {run_dir} or a fresh --out")
@@ -672,8 +708,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     init_ray(args.address, args.num_cpus)
-    run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),
-              trust_checkpoint=args.trust_checkpoint)
+    try:
+        run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),
+                  trust_checkpoint=args.trust_checkpoint)
+    except ConfigError as exc:  # the run folder taken by another process since _prepare
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
