@@ -99,7 +99,16 @@ def _build_config(config: RunConfig | Mapping[str, Any] | None, preset: str | No
             raise ConfigError(f"{name} = {given[name]!r} is invalid: give a dict of {name}.* fields, "
                               f"e.g. {name}={{...}}")
     data = merge(base, {k: (dict(v) if k in SECTIONS else v) for k, v in given.items()})
-    return run_config(data), "schedule" in data
+    cfg = run_config(data)
+    from terl_ray.algorithms.registry import method
+
+    for key, fixed in method(cfg.algo).fixed.items():  # what the method fixes may not be asked otherwise
+        section, name = key.split(".", 1)
+        asked = (given.get(section) or {}).get(name, fixed)
+        if asked != fixed:
+            raise ConfigError(f"algo = {cfg.algo!r} fixes {key} = {fixed!r}, but {section}= asks for {asked!r}: "
+                              f"leave {name} out of {section}=")
+    return cfg, "schedule" in data
 
 
 def train(
@@ -185,6 +194,10 @@ def train(
     check_precision(cfg)
     if local or not (address or os.environ.get("RAY_ADDRESS") or _ray_started()):
         check_gpu(cfg)  # in this process, or on a local Ray it starts: this machine's GPUs
+    elif _ray_started():
+        import ray
+
+        check_gpu(cfg, gpus=float(ray.cluster_resources().get("GPU", 0)))  # the Ray it will use
     note = no_update_note(cfg)
     if note and verbose:
         print(note, file=sys.stderr)

@@ -121,7 +121,7 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
                               "(only --set resources.* may change on resume)")
         prep = prepare_resume(Path(args.resume), sets, trust=args.trust_checkpoint)
         if not (args.address or os.environ.get("RAY_ADDRESS")):
-            check_gpu(prep.cfg)
+            check_gpu(prep.cfg, resuming=True)
         return args, prep
     cfg = resolve_config(args)
     if not (args.address or os.environ.get("RAY_ADDRESS")):

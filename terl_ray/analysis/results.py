@@ -274,10 +274,12 @@ def _config_number(value: Any, field: str, path: Path, whole: bool = False) -> f
     try:
         if isinstance(value, bool):
             raise TypeError
+        if whole and isinstance(value, int):
+            return value  # exact, however large
         x = float(value)
         if whole and not x.is_integer():
             raise ValueError
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise RunFolderError(f"{path}: {field} = {value!r} is not {'a whole number' if whole else 'a number'}: "
                              f"{_FIX}") from None
     return x

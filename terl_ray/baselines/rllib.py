@@ -657,7 +657,7 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
     from terl_ray.core.config import load_yaml
     from terl_ray.core.checkpoints import candidates
     from terl_ray.core.config import parse_set
-    from terl_ray.core.outputs import default_out
+    from terl_ray.core.outputs import check_new_run_dir, default_out
 
     args = build_parser().parse_args(argv)
     if args.resume:
@@ -695,7 +695,7 @@ def _prepare(argv: list[str] | None) -> tuple[argparse.Namespace, RunConfig, Pat
     if cfg.algo not in RLLIB_ALGOS:
         raise ConfigError(f"algo = {cfg.algo!r}: give --algo ppo or --algo sac (TD3/TERL: python -m terl_ray.run)")
     check_rllib_env(cfg.env, cfg.algo)
-    run_dir = Path(args.out) if args.out else default_out(cfg)
+    run_dir = check_new_run_dir(Path(args.out) if args.out else default_out(cfg))
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError(f"--out {str(run_dir)!r} already holds a run: pass --resume {run_dir} or a fresh --out")
     return args, cfg, run_dir, None

@@ -78,27 +78,58 @@ def default_out(cfg: RunSettings) -> Path:
     return Path("runs") / f"{cfg.env}-{cfg.algo}-s{cfg.seed}-{stamp}"
 
 
-def hold_run_dir(run_dir: str | Path) -> int:
+def hold_run_dir(run_dir: str | Path, wait_s: float = 0.0) -> int:
     """Hold the run folder for this process: an exclusive ``flock`` on the folder itself,
     kept until the returned descriptor is closed (``os.close``), and dropped by the system
     when the process ends however it ends (no stale lock file). Raises ConfigError when
-    another process holds it: a run or trial still writing there, which a resume would
-    otherwise cut back under it. Without ``fcntl`` (not POSIX) nothing is locked: the
-    descriptor is then of ``os.devnull``."""
+    another process on this machine holds it (still after ``wait_s`` seconds): a run or
+    trial still writing there, which a resume would otherwise cut back under it. Where the
+    folder cannot be locked (no ``fcntl``, a filesystem without ``flock``) it is used
+    unlocked: the descriptor is then of ``os.devnull``. ``flock`` does not reach across the
+    machines that share a network filesystem."""
     from terl_ray.core.config import ConfigError
 
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX
         return os.open(os.devnull, os.O_RDONLY)
-    fd = os.open(run_dir, os.O_RDONLY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise ConfigError(f"run folder {str(run_dir)!r} is being written by another process (a run or Tune "
-                          "trial still going): let it finish, or stop it (Ctrl-C) before resuming it") from None
-    return fd
+        fd = os.open(run_dir, os.O_RDONLY)
+    except OSError:  # not readable as a folder: the writers say why where it matters
+        return os.open(os.devnull, os.O_RDONLY)
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                os.close(fd)
+                raise ConfigError(f"run folder {str(run_dir)!r} is being written by another process (a run or "
+                                  "Tune trial still going): let it finish, or stop it (Ctrl-C) before resuming "
+                                  "it") from None
+            time.sleep(0.5)
+        except OSError:  # e.g. ENOLCK: this filesystem does not lock
+            return fd
+
+
+def check_new_run_dir(run_dir: str | Path, flag: str = "--out") -> Path:
+    """A path a new run folder may be made at: not a file, no file where a parent folder
+    would be, not inside a run folder (one holding ``config.yaml`` and an event log, as
+    exported results keep it too). Raises ConfigError naming ``flag``; returns the path.
+    Whether it already holds a run is the caller's check."""
+    from terl_ray.core.config import ConfigError
+
+    p = Path(run_dir)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{flag} {str(p)!r} is a file, not a folder: give a fresh folder path")
+    for parent in p.parents:
+        if parent.exists() and not parent.is_dir():
+            raise ConfigError(f"{flag} {str(p)!r}: {str(parent)!r} is a file, not a folder: give a fresh folder path")
+        if (parent / "config.yaml").is_file() and events_path(parent) is not None:
+            raise ConfigError(f"{flag} {str(p)!r} lies inside the run folder {str(parent)!r}: give a folder "
+                              "outside any run")
+    return p
 
 
 def events_path(run_dir: str | Path) -> Path | None:

@@ -80,12 +80,9 @@ def _stopped_on_error(run_dir: Path) -> bool:
 def new_run_dir(run_dir: Path, flag: str = "--out") -> Path:
     """Create a fresh run folder; an existing one that holds anything is refused
     (ConfigError naming ``flag``): a run folder is never overwritten."""
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"{flag} {str(run_dir)!r} is a file, not a folder: give a fresh folder path")
-    inside = next((p for p in run_dir.parents if (p / "config.yaml").is_file() and (p / "events.jsonl").exists()), None)
-    if inside is not None:
-        raise ConfigError(f"{flag} {str(run_dir)!r} lies inside the run folder {str(inside)!r}: give a folder "
-                          "outside any run")
+    from terl_ray.core.outputs import check_new_run_dir
+
+    check_new_run_dir(run_dir, flag)
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError(
             f"{flag} {str(run_dir)!r} already holds a run: pass --resume {run_dir} to continue it, or a fresh {flag}"
@@ -135,7 +132,8 @@ def prepare_resume(run_dir: Path, sets: dict[str, Any], trust: bool = False) -> 
     from terl_ray.core.outputs import hold_run_dir
 
     if not run_dir.is_dir():
-        raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder")
+        raise ConfigError(f"--resume {str(run_dir)!r}: no such run folder" if not run_dir.exists() else
+                          f"--resume {str(run_dir)!r} is a file: give the run folder (it holds checkpoints/)")
     os.close(hold_run_dir(run_dir))  # refused while another process writes it (execute holds it again)
     if (run_dir / "summary.json").exists() and not _stopped_on_error(run_dir):
         raise ConfigError(f"--resume {str(run_dir)!r}: the run is already complete (summary.json exists)")
@@ -169,34 +167,46 @@ def prepare_new(cfg: RunConfig, out: Path | None) -> Prepared:
 
 
 def no_update_note(cfg: RunConfig) -> str | None:
-    """A warning for a run that can make no gradient update (``td3.learning_starts`` at or
-    past ``total_steps``): allowed (a smoke test of the plumbing may want it), said aloud."""
-    if runs_on(cfg.algo, "rllib") or cfg.td3.learning_starts < cfg.total_steps:
+    """A warning for a run that can make few or no gradient updates (``td3.learning_starts``
+    past ``total_steps``; an individual trains once the buffer holds that many steps, its
+    episode's included, and the parallel schedule may run a little past the budget):
+    allowed (a smoke test of the plumbing may want it), said aloud."""
+    if runs_on(cfg.algo, "rllib") or cfg.td3.learning_starts <= cfg.total_steps:
         return None
-    return (f"warning: td3.learning_starts = {cfg.td3.learning_starts} is not below total_steps = "
-            f"{cfg.total_steps}: this run makes no gradient update (lower td3.learning_starts to train)")
+    return (f"warning: td3.learning_starts = {cfg.td3.learning_starts} is above total_steps = "
+            f"{cfg.total_steps}: this run makes few or no gradient updates (lower td3.learning_starts to train)")
 
 
-def check_gpu(cfg: RunConfig) -> None:
+def check_gpu(cfg: RunConfig, gpus: float | None = None, resuming: bool = False) -> None:
     """A GPU the config asks for (``td3.device: cuda``, ``resources.gpus_per_individual >
-    0``) where the run would find none: on this machine, i.e. in this process or on a local
-    Ray it starts (a cluster's workers may have GPUs the driver lacks, so a run that joins
-    one is not checked). Raises ConfigError before Ray starts, instead of a learner that fails
-    on its worker or a Ray that waits for a GPU forever."""
+    0``) where the run would find none: on this machine (``gpus`` None: in this process or
+    on a local Ray it starts; a cluster's workers may have GPUs the driver lacks, so a run
+    that joins one is not checked), or on the Ray already connected (``gpus``: its GPU
+    count). Raises ConfigError before the run starts, instead of a learner that fails on its
+    worker or a Ray that waits for a GPU forever; ``resuming`` words the fix for a resume
+    (whose config may not change)."""
     if runs_on(cfg.algo, "rllib"):
         return
     wants = cfg.td3.device.startswith("cuda") or cfg.resources.gpus_per_individual > 0
     if not wants:
         return
-    import torch
+    if gpus is None:
+        import torch
 
-    if torch.cuda.is_available():
+        if torch.cuda.is_available():
+            return
+        where = "this machine has none (torch sees no CUDA device)"
+    elif gpus > 0:
         return
+    else:
+        where = "the Ray this process is connected to has none"
     field, value = (("td3.device", cfg.td3.device) if cfg.td3.device.startswith("cuda")
                     else ("resources.gpus_per_individual", cfg.resources.gpus_per_individual))
-    raise ConfigError(f"{field} = {value!r} asks for a GPU, but this machine has none (torch sees no CUDA "
-                      "device): run on the CPU (td3.device: cpu, resources.gpus_per_individual: 0), or join a "
-                      "cluster with GPUs (--address)")
+    fix = ("the run was made for a GPU: resume it where there is one (or join a cluster with GPUs, --address)"
+           if resuming else
+           "run on the CPU (td3.device: cpu, resources.gpus_per_individual: 0), or join a cluster with GPUs "
+           "(--address)")
+    raise ConfigError(f"{field} = {value!r} asks for a GPU, but {where}: {fix}")
 
 
 def check_precision(cfg: RunConfig) -> None:

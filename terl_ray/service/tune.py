@@ -65,7 +65,7 @@ def terl_trainable(config: dict) -> None:
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
-    resume_from, kept = restore_trial(run_dir, "coordinator.json")
+    resume_from, kept = _restore_held(run_dir, "coordinator.json")
     pg = ray.util.get_current_placement_group()
     scheduling = PlacementGroupSchedulingStrategy(pg, placement_group_capture_child_tasks=True) if pg else None
     note_commit(run_dir, "started")
@@ -74,6 +74,25 @@ def terl_trainable(config: dict) -> None:
     if summary is None:
         raise RuntimeError("the run was stopped before it finished")
     note_commit(run_dir, "finished")
+
+
+#: How long a restored trial waits for its folder to be let go by the attempt before it (a
+#: process Tune has given up on may take a moment to die).
+RESTORE_WAIT_S = 60.0
+
+
+def _restore_held(run_dir: Path, state_file: str) -> tuple[Path | None, int]:
+    """:func:`~terl_ray.service.trials.restore_trial` with the trial folder held (the
+    run's own lock, :func:`~terl_ray.core.outputs.hold_run_dir`), so that nothing is copied
+    into or set aside in a folder another process still writes; the run holds it again
+    as it starts."""
+    from terl_ray.core.outputs import hold_run_dir
+
+    lock = hold_run_dir(run_dir, wait_s=RESTORE_WAIT_S)
+    try:
+        return restore_trial(run_dir, state_file)
+    finally:
+        os.close(lock)
 
 
 #: The checkout ``terl_ray`` is imported from.
@@ -384,26 +403,41 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def check_trials(where: str, trials: list[RunConfig], local_ray: bool = True) -> None:
+def check_trials(where: str, trials: list[RunConfig], local_ray: bool = True, dry_run: bool = False) -> list[str]:
     """What ``python -m terl_ray.run`` checks of a config before Ray starts, for every trial:
-    its environment (:func:`~terl_ray.core.envs.check_env`, once per distinct env: a known,
-    versioned id with a continuous action space), its ``td3.precision`` on this machine
+    its environment (:func:`~terl_ray.core.envs.check_env`, once per distinct env and
+    method family: a known, versioned id with a continuous action space; an RLlib trial's
+    refusal in the RLlib baseline's words), its ``td3.precision`` on this machine
     (:func:`~terl_ray.service.driver.check_precision`) and, for a local Ray (``local_ray``),
     a GPU it asks for (:func:`~terl_ray.service.driver.check_gpu`). Raises ConfigError naming
-    the trial."""
+    the trial. With ``dry_run`` the last two are only returned as warnings (a grid meant for
+    GPU or AMX machines can be listed anywhere)."""
+    from terl_ray.baselines.rllib import check_rllib_env
     from terl_ray.service.driver import check_gpu, check_precision
 
-    seen: set[str] = set()
+    seen: set[tuple[str, bool]] = set()
+    refused: dict[str, list[str]] = {}  # with dry_run: each refusal, and the trials it meets
     for c in trials:
+        rllib = runs_on(c.algo, "rllib")
         try:
-            if c.env not in seen:
-                check_env(c.env)
-                seen.add(c.env)
+            if (c.env, rllib) not in seen:
+                if rllib:
+                    check_rllib_env(c.env, c.algo)
+                else:
+                    check_env(c.env)
+                seen.add((c.env, rllib))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: trial {trial_name(c)}: {exc}") from None
+        try:
             check_precision(c)
             if local_ray:
                 check_gpu(c)
         except ConfigError as exc:
-            raise ConfigError(f"{where}: trial {trial_name(c)}: {exc}") from None
+            if not dry_run:
+                raise ConfigError(f"{where}: trial {trial_name(c)}: {exc}") from None
+            refused.setdefault(str(exc), []).append(trial_name(c))
+    return [f"warning: {where}: {len(names)} trial(s) ({names[0]}{', ...' if len(names) > 1 else ''}): {msg} "
+            "(a start here would refuse them)" for msg, names in refused.items()]
 
 
 def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Path]:
@@ -444,7 +478,9 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
             raise ConfigError(f"--export: no experiment at {exp_dir}: run the grid first (or pass its --storage)")
         return args, exp, storage
     # --export runs nothing (above): results stay exportable where the env or bf16 is not.
-    check_trials(Path(args.config).name, exp.trials, local_ray=not (args.address or os.environ.get("RAY_ADDRESS")))
+    for line in check_trials(Path(args.config).name, exp.trials, dry_run=args.dry_run,
+                             local_ray=not (args.address or os.environ.get("RAY_ADDRESS"))):
+        print(line, file=sys.stderr)
     if args.resume and not started:
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")
     if not args.resume and not args.dry_run and started:
@@ -468,7 +504,7 @@ def rllib_trainable(config: dict) -> None:
     cfg = validate(from_dict(RunConfig, config["run"]))
     run_dir = Path(tune.get_context().get_trial_dir())
     run_dir.mkdir(parents=True, exist_ok=True)
-    resume_from, kept = restore_trial(run_dir, STATE_FILE)
+    resume_from, kept = _restore_held(run_dir, STATE_FILE)
     note_commit(run_dir, "started")
     # Trusted: a trial is restored only by resuming its Tune experiment, which reads Tune's
     # own pickled state from the same storage first (docs/fault-tolerance.md).

@@ -130,9 +130,10 @@ def test_numbers_given_as_strings_or_ints_still_coerce():
 def test_a_run_that_can_make_no_update_is_warned_about_before_it_starts(tmp_path, capsys, monkeypatch):
     from terl_ray import run as cli
 
-    assert no_update_note(run_config(**{"total_steps": 20_000, "td3.learning_starts": 19_999})) is None
-    note = no_update_note(run_config(**{"total_steps": 20_000, "td3.learning_starts": 20_000}))
-    assert "td3.learning_starts = 20000" in note and "no gradient update" in note and "\n" not in note
+    # At equality the last episode's steps still reach learning_starts: that run trains.
+    assert no_update_note(run_config(**{"total_steps": 20_000, "td3.learning_starts": 20_000})) is None
+    note = no_update_note(run_config(**{"total_steps": 20_000, "td3.learning_starts": 20_001}))
+    assert "td3.learning_starts = 20001" in note and "no gradient updates" in note and "\n" not in note
 
     def no_ray(*_a, **_k):
         raise RuntimeError("stop here")
@@ -204,6 +205,55 @@ def test_out_that_is_a_file_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="is a file, not a folder"):
         new_run_dir(f)
     assert f.read_text() == "keep me"
+
+
+def test_out_below_a_file_or_inside_an_exported_run_is_refused(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("keep me")
+    with pytest.raises(ConfigError, match="is a file, not a folder"):
+        new_run_dir(f / "sub")
+    exported = tmp_path / "results" / "Hopper-v5" / "terl-s0"  # the layout results/ keeps
+    exported.mkdir(parents=True)
+    (exported / "config.yaml").write_text("env: Hopper-v5\n")
+    (exported / "events.jsonl.gz").write_bytes(b"")
+    with pytest.raises(ConfigError, match="lies inside the run folder"):
+        new_run_dir(exported / "x")
+
+
+def test_resume_of_a_file_says_so(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("")
+    with pytest.raises(ConfigError, match="is a file: give the run folder"):
+        prepare_resume(f, {})
+
+
+def test_train_refuses_a_population_for_td3_and_a_gpu_its_ray_lacks(tmp_path, monkeypatch):
+    import ray
+
+    from terl_ray import api
+
+    with pytest.raises(ConfigError) as exc:
+        api.train("Pendulum-v1", algo="td3", terl={"pop_size": 3}, out=tmp_path / "a", local=True)
+    assert "algo = 'td3' fixes terl.pop_size = 1" in one_line(exc)
+    assert not (tmp_path / "a").exists()
+    # A Ray already connected, without GPUs: train() would wait for one forever.
+    monkeypatch.setattr(api, "_ray_started", lambda: True)
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 2.0})
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(ConfigError) as exc:
+        api.train("Pendulum-v1", resources={"gpus_per_individual": 0.5}, td3={"device": "auto"},
+                  out=tmp_path / "b")
+    assert "the Ray this process is connected to has none" in one_line(exc)
+    assert not (tmp_path / "b").exists()
+
+
+def test_the_resume_gpu_refusal_does_not_ask_for_a_config_change(monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ConfigError) as exc:
+        check_gpu(run_config(**{"td3.device": "cuda"}), resuming=True)
+    assert "resume it where there is one" in one_line(exc) and "td3.device: cpu" not in one_line(exc)
 
 
 def test_out_inside_an_existing_run_is_refused(tmp_path):
@@ -305,3 +355,13 @@ def test_resume_and_execute_refuse_a_folder_another_process_writes(tmp_path):
     with pytest.raises(ConfigError) as exc:
         prepare_resume(run, {})
     assert "being written" not in str(exc.value)
+
+
+def test_the_run_folder_is_let_go_when_the_run_fails(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = run_config(env="Pendulum-v1", total_steps=2_000, **{"td3.learning_starts": 100})
+    with pytest.raises(Exception) as exc:  # no such checkpoint to resume from
+        execute(Prepared(cfg, run, run / "checkpoints" / "step_0000001000", 0), progress="off", local=True)
+    assert not isinstance(exc.value, ConfigError) or "being written" not in str(exc.value)
+    os.close(hold_run_dir(run))  # free again

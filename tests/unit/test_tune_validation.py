@@ -7,7 +7,9 @@ are type- and range-checked; ``base`` takes dotted fields as a variant does."""
 
 from __future__ import annotations
 
+import os
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -52,6 +54,20 @@ def _refused(grid: str, storage: Path, capsys, *extra: str) -> str:
     return err[0]
 
 
+def _refused_on_start_warned_on_dry_run(grid: str, storage: Path, capsys) -> tuple[str, str]:
+    """A machine-dependent refusal (GPU, bf16): a start exits 2 with one error line, writing
+    nothing; a dry run lists the trials with one warning line per refusal (exit 0)."""
+    assert tune_cli.main([grid, "--storage", str(storage)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    assert not storage.exists(), f"{storage} was written"
+    assert tune_cli.main([grid, "--storage", str(storage), "--dry-run"]) == 0
+    warn = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("warning: ")]
+    assert len(warn) == 1, warn
+    assert not storage.exists(), f"{storage} was written"
+    return err[0], warn[0]
+
+
 # ----------------------------------------------------------------- the run CLI's checks per trial
 
 
@@ -77,10 +93,42 @@ def test_a_gpu_on_a_machine_without_one_fails_before_a_local_ray_only(tmp_path, 
         base: {env: Pendulum-v1, td3.device: cuda}
         grid: {seed: [0, 1]}
         """)
-    err = _refused(grid, tmp_path / "s", capsys)
+    err, warn = _refused_on_start_warned_on_dry_run(grid, tmp_path / "s", capsys)
     assert "trial terl-Pendulum-v1-s0: td3.device = 'cuda' asks for a GPU" in err
+    assert "td3.device = 'cuda' asks for a GPU" in warn
     # A cluster's workers may have the GPUs this machine lacks: not refused there.
     assert tune_cli.main([grid, "--storage", str(tmp_path / "s"), "--dry-run", "--address", "auto"]) == 0
+
+
+def test_an_rllib_trial_on_a_discrete_env_is_refused_in_the_rllib_baselines_words(tmp_path, capsys, no_ray):
+    grid = _grid(tmp_path, "base: {algo: sac, env: CartPole-v1}\n")
+    err = _refused(grid, tmp_path / "s", capsys)
+    assert "has a Discrete action space: the RLlib SAC baseline" in err and "TERL (TD3)" not in err
+
+
+def test_a_restored_trial_waits_for_the_attempt_before_it_to_let_go(tmp_path, monkeypatch):
+    """restore_trial copies into and renames inside the trial folder: only once the folder
+    is free (the process of the attempt before may take a moment to die)."""
+    import threading
+
+    from terl_ray.core.outputs import hold_run_dir
+
+    seen = []
+    monkeypatch.setattr(tune_cli, "restore_trial", lambda d, f: seen.append((d, f)) or (None, 0))
+    monkeypatch.setattr(tune_cli, "RESTORE_WAIT_S", 10.0)
+    fd = hold_run_dir(tmp_path)
+    threading.Timer(1.0, os.close, [fd]).start()  # the old attempt lets go after a second
+    t0 = time.monotonic()
+    assert tune_cli._restore_held(tmp_path, "coordinator.json") == (None, 0)
+    assert seen == [(tmp_path, "coordinator.json")] and time.monotonic() - t0 >= 0.9
+    fd = hold_run_dir(tmp_path)  # one that never lets go: refused after the wait, nothing restored
+    monkeypatch.setattr(tune_cli, "RESTORE_WAIT_S", 0.5)
+    try:
+        with pytest.raises(ConfigError, match="being written by another process"):
+            tune_cli._restore_held(tmp_path, "coordinator.json")
+    finally:
+        os.close(fd)
+    assert len(seen) == 1
 
 
 def test_an_unversioned_env_fails_before_ray(tmp_path, capsys, no_ray):
@@ -97,8 +145,9 @@ def test_bf16_on_a_cpu_without_amx_fails_before_ray(tmp_path, capsys, no_ray, mo
         base: {env: Pendulum-v1, td3: {precision: bf16}}
         grid: {seed: [0, 1]}
         """)
-    err = _refused(grid, tmp_path / "s", capsys)
+    err, warn = _refused_on_start_warned_on_dry_run(grid, tmp_path / "s", capsys)
     assert "grid.yaml: trial terl-Pendulum-v1-s0: td3.precision = 'bf16' needs a CPU with AMX" in err
+    assert "2 trial(s) (terl-Pendulum-v1-s0, ...): td3.precision = 'bf16' needs a CPU with AMX" in warn
     monkeypatch.setenv("TERL_BF16_ANY_CPU", "1")  # bf16 allowed on this CPU: the same grid passes
     assert tune_cli.main([grid, "--storage", str(tmp_path / "s"), "--dry-run"]) == 0
 
