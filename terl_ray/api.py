@@ -17,7 +17,6 @@ in this process.
 
 from __future__ import annotations
 
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 from terl_ray.algorithms.registry import sections
 from terl_ray.algorithms.config import RunConfig, run_config, validate
 from terl_ray.core.config import ConfigError, from_dict, merge, to_dict
+from terl_ray.raystart import cluster_address
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -192,7 +192,7 @@ def train(
     cfg = apply_algo(cfg, schedule_given)
     spec = check_env(cfg.env)
     check_precision(cfg)
-    if local or not (address or os.environ.get("RAY_ADDRESS") or _ray_started()):
+    if local or not (cluster_address(address) or _ray_started()):
         check_gpu(cfg)  # in this process, or on a local Ray it starts: this machine's GPUs
     elif _ray_started():
         import ray

@@ -16,11 +16,17 @@ from __future__ import annotations
 import os
 
 
+def cluster_address(address: str | None) -> str | None:
+    """The cluster a driver joins: ``address`` (``--address``), else ``$RAY_ADDRESS``; None
+    means :func:`init_ray` starts a local Ray (whose GPUs are this machine's)."""
+    return address or os.environ.get("RAY_ADDRESS") or None
+
+
 def init_ray(address: str | None, num_cpus: int) -> None:
     """Start (or join) Ray for this driver, by the rule in the module docstring."""
     import ray
 
-    address = address or os.environ.get("RAY_ADDRESS")
+    address = cluster_address(address)
     if ray.is_initialized():
         return
     if address:
@@ -29,4 +35,4 @@ def init_ray(address: str | None, num_cpus: int) -> None:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
 
 
-__all__ = ["init_ray"]
+__all__ = ["cluster_address", "init_ray"]

@@ -11,7 +11,6 @@ which learns visibly and finishes in a few minutes on a 2-core laptop.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from terl_ray.algorithms.registry import method, names, runs_on
 from terl_ray.algorithms.config import RunConfig, run_config
 from terl_ray.core.config import ConfigError, load_yaml, merge, parse_set
 from terl_ray.core.progress import DEFAULT_EVERY_S
+from terl_ray.raystart import cluster_address
 # The library this CLI calls, re-exported for scripts and tests that import it from here.
 from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_gpu, check_precision,
                                      default_out, execute, init_ray, new_run_dir, no_update_note, prepare_new,
@@ -120,11 +120,11 @@ def prepare(argv: list[str] | None = None) -> tuple[argparse.Namespace, Prepared
             raise ConfigError(f"--resume continues a run with its own config: drop {', '.join(clash)} "
                               "(only --set resources.* may change on resume)")
         prep = prepare_resume(Path(args.resume), sets, trust=args.trust_checkpoint)
-        if not (args.address or os.environ.get("RAY_ADDRESS")):
+        if cluster_address(args.address) is None:
             check_gpu(prep.cfg, resuming=True)
         return args, prep
     cfg = resolve_config(args)
-    if not (args.address or os.environ.get("RAY_ADDRESS")):
+    if cluster_address(args.address) is None:
         check_gpu(cfg)  # a local Ray: this machine's GPUs are all the run gets
     return args, prepare_new(cfg, Path(args.out) if args.out else None)
 

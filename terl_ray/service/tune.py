@@ -48,6 +48,7 @@ from terl_ray.algorithms.registry import runs_on
 from terl_ray.algorithms.config import RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
 from terl_ray.core.envs import check_env
+from terl_ray.raystart import cluster_address
 from terl_ray.service.experiment import Experiment, load_experiment, trial_name
 from terl_ray.service.trials import restore_trial, trial_bundles, trial_reporter
 
@@ -479,7 +480,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
         return args, exp, storage
     # --export runs nothing (above): results stay exportable where the env or bf16 is not.
     for line in check_trials(Path(args.config).name, exp.trials, dry_run=args.dry_run,
-                             local_ray=not (args.address or os.environ.get("RAY_ADDRESS"))):
+                             local_ray=cluster_address(args.address) is None):
         print(line, file=sys.stderr)
     if args.resume and not started:
         raise ConfigError(f"--resume: no experiment at {exp_dir}: run without --resume to start it")

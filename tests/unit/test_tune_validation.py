@@ -26,6 +26,7 @@ def no_ray(monkeypatch):
     """Starting Ray (or Tune) fails the test: every refusal must come before it."""
     import ray
 
+    import terl_ray.baselines.rllib  # imported first: its own name for init_ray stays the real one
     import terl_ray.raystart
     import terl_ray.service.driver
 
@@ -35,6 +36,7 @@ def no_ray(monkeypatch):
     monkeypatch.setattr(ray, "init", started)
     monkeypatch.setattr(terl_ray.raystart, "init_ray", started)
     monkeypatch.setattr(terl_ray.service.driver, "init_ray", started)
+    monkeypatch.setattr(terl_ray.baselines.rllib, "init_ray", started)
     monkeypatch.setattr(tune_cli, "run_experiment", started)
 
 
