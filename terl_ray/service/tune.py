@@ -457,7 +457,7 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Experiment, Pat
                                                                   "cpus_per_individual": default_cpi}})
         trials.append(validate(c))
     exp.trials = trials
-    storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).resolve()
+    storage = Path(args.storage or exp.tune.get("storage_path") or DEFAULT_STORAGE).expanduser().resolve()
     exp_dir = storage / exp.name
     started = tune_started(exp_dir)
     args.skipped = []

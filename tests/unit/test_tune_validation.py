@@ -197,6 +197,19 @@ def test_good_tune_options_pass(tmp_path, no_ray):
     assert exp.trials[0].resources.cpus_per_individual == 1.0
 
 
+def test_a_tilde_in_storage_path_is_the_home_folder(tmp_path, no_ray, monkeypatch):
+    """A grid file's `storage_path: ~/x` is below $HOME, as the shell would give it, not a folder named '~'."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    grid = _grid(tmp_path, """\
+        base: {env: Pendulum-v1}
+        tune: {storage_path: ~/tune-runs}
+        """)
+    _, _, storage = tune_cli.prepare([grid, "--dry-run"])
+    assert storage == (tmp_path / "home" / "tune-runs").resolve()
+    assert not (tmp_path / "~").exists()
+
+
 @pytest.mark.parametrize("name", ["../../escape", "..", ".", "a/b", " padded", "[x]"])
 def test_a_name_that_is_not_one_folder_is_refused(tmp_path, capsys, no_ray, name):
     import yaml
