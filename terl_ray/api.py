@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 from terl_ray.algorithms.registry import sections
 from terl_ray.algorithms.config import RunConfig, run_config, validate
 from terl_ray.core.config import ConfigError, from_dict, merge, to_dict
-from terl_ray.raystart import cluster_address
+from terl_ray.raystart import cluster_address, start_failure
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -210,8 +210,7 @@ def train(
         except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
             if not any(run_dir.iterdir()):
                 run_dir.rmdir()  # nothing was written: leave no empty run folder behind
-            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            raise RuntimeError(f"Ray did not start ({first}): retry, pass address= of a running cluster, "
+            raise RuntimeError(f"{start_failure(exc)}: retry, pass address= of a running cluster, "
                                "or train(..., local=True)") from exc
 
     on_events = None

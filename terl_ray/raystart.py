@@ -35,4 +35,11 @@ def init_ray(address: str | None, num_cpus: int) -> None:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
 
 
-__all__ = ["cluster_address", "init_ray"]
+def start_failure(exc: BaseException) -> str:
+    """The one line a driver prints when :func:`init_ray` raised: ``Ray did not start (<the
+    exception's first line>)``, to which each driver adds what its user can do next."""
+    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    return f"Ray did not start ({first})"
+
+
+__all__ = ["cluster_address", "init_ray", "start_failure"]

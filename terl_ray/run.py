@@ -18,7 +18,7 @@ from terl_ray.algorithms.registry import method, names, runs_on
 from terl_ray.algorithms.config import RunConfig, run_config
 from terl_ray.core.config import ConfigError, load_yaml, merge, parse_set
 from terl_ray.core.progress import DEFAULT_EVERY_S
-from terl_ray.raystart import cluster_address
+from terl_ray.raystart import cluster_address, start_failure
 # The library this CLI calls, re-exported for scripts and tests that import it from here.
 from terl_ray.service.driver import (PRESETS, Prepared, apply_algo, best_test_return, check_gpu, check_precision,
                                      default_out, execute, init_ray, new_run_dir, no_update_note, prepare_new,
@@ -143,9 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
         if prep.resume_from is None and prep.run_dir.is_dir() and not any(prep.run_dir.iterdir()):
             prep.run_dir.rmdir()  # nothing was written: leave no empty run folder behind
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        print(f"error: Ray did not start ({first}): retry, or pass --address of a running cluster",
-              file=sys.stderr)
+        print(f"error: {start_failure(exc)}: retry, or pass --address of a running cluster", file=sys.stderr)
         return 3
     try:
         summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty(),

@@ -91,7 +91,7 @@ from terl_ray.core.checkpoints import list_checkpoints as core_list_checkpoints
 from terl_ray.algorithms.config import RLLIB_ALGOS, RunConfig, validate
 from terl_ray.core.config import ConfigError, from_dict, to_dict
 from terl_ray.loops.base import RunLoop
-from terl_ray.raystart import init_ray
+from terl_ray.raystart import init_ray, start_failure
 
 STATE_FILE = "rllib_state.json"
 ALGO_DIR = "algorithm"
@@ -707,7 +707,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    init_ray(args.address, args.num_cpus)
+    try:
+        init_ray(args.address, args.num_cpus)
+    except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
+        print(f"error: {start_failure(exc)}: retry, or pass --address of a running cluster", file=sys.stderr)
+        return 3
     try:
         run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),
                   trust_checkpoint=args.trust_checkpoint)

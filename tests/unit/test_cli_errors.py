@@ -220,6 +220,22 @@ def test_rllib_refuses_a_discrete_env_in_its_own_words(tmp_path, capsys, algo):
     assert not (tmp_path / "x").exists()
 
 
+def test_rllib_says_in_one_line_when_ray_does_not_start(tmp_path, capsys, monkeypatch):
+    """As the run CLI: a Ray that fails to start is exit 3 and one line, not a traceback; no run folder is left."""
+    import terl_ray.baselines.rllib as rllib
+
+    def no_ray(*_a, **_k):
+        raise RuntimeError("The current node timed out during startup.\nmore detail")
+
+    monkeypatch.setattr(rllib, "init_ray", no_ray)
+    rc = rllib.main(["--algo", "sac", "--env", "Pendulum-v1", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert rc == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: Ray did not start (The current node timed out during startup.): "
+                   "retry, or pass --address of a running cluster"]
+    assert not (tmp_path / "x").exists()
+
+
 def test_rllib_resume_checks_the_folder_before_asking_for_trust(tmp_path, capsys):
     from terl_ray.baselines.rllib import main
 
