@@ -14,7 +14,7 @@ reduces each to what the run computed:
 ``tests/unit/test_behaviour_fixtures.py`` runs them again and compares with the recorded
 fixtures under ``tests/fixtures/behaviour/<machine key>/``. Float32 sums may round
 differently on another CPU kind or torch build, so the fixtures are keyed by torch's
-version and the CPU's vector capability; on a machine with no fixtures of its own the
+version, the CPU's vector capability and its vendor; on a machine with no fixtures of its own the
 test skips and says how to record them (record on the commit you trust, then refactor)::
 
     python -m tests.behaviour --record            # writes tests/fixtures/behaviour/<key>/
@@ -53,12 +53,30 @@ _COMMON = {"env": "Pendulum-v1", "total_steps": 2400, "checkpoint_every": 1200, 
 _SERVICE_KINDS = ("checkpoint", "resumed", "restore")
 
 
+def cpu_vendor() -> str:
+    """``intel``, ``amd`` or another lower-case vendor id (``unknown`` where none is read):
+    the math libraries pick their float32 kernels by vendor as well as by ISA (an AMD
+    EPYC with AVX-512 rounds differently from the Intel Xeon with AVX-512)."""
+    import platform
+
+    vendor = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            vendor = next((line.split(":", 1)[1].strip() for line in f if line.startswith("vendor_id")), "")
+    except OSError:
+        pass
+    vendor = vendor or platform.processor() or "unknown"
+    named = {"GenuineIntel": "intel", "AuthenticAMD": "amd"}
+    return named.get(vendor, "".join(c for c in vendor.lower() if c.isalnum()) or "unknown")
+
+
 def machine_key() -> str:
-    """Where float32 results are reproducible bit for bit: torch's build and the CPU's ISA."""
+    """Where float32 results are reproducible bit for bit: torch's build, the CPU's ISA and
+    its vendor."""
     import torch
 
     cap = torch.backends.cpu.get_cpu_capability()
-    return f"torch-{torch.__version__.replace('+', '_')}-{cap.lower()}"
+    return f"torch-{torch.__version__.replace('+', '_')}-{cap.lower()}-{cpu_vendor()}"
 
 
 def config(method: str) -> dict:

@@ -42,3 +42,17 @@ def test_the_comparison_sees_one_changed_number_and_one_changed_tensor():
     shorter = copy.deepcopy(rec)
     shorter["events"].pop()
     assert differences(rec, shorter) == [f"{len(rec['events'])} events recorded, {len(rec['events']) - 1} now"]
+
+
+def test_every_fixture_folder_names_torch_the_isa_and_the_vendor():
+    """An AMD EPYC and an Intel Xeon with the same ISA round float32 sums differently, so a
+    folder keyed by torch and ISA alone would fail on the other vendor's machine."""
+    import re
+
+    from tests.behaviour import ROOT, cpu_vendor
+
+    assert machine_key().endswith("-" + cpu_vendor()) and cpu_vendor() == cpu_vendor().lower()
+    folders = [d.name for d in ROOT.iterdir() if d.is_dir()]
+    assert folders, ROOT
+    for name in folders:
+        assert re.fullmatch(r"torch-[0-9.]+_[a-z0-9]+-[a-z0-9_]+-[a-z0-9]+", name), name
