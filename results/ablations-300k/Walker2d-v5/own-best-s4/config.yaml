@@ -1,0 +1,147 @@
+env: Walker2d-v5
+total_steps: 300000
+seed: 4
+algo: terl
+schedule: parallel
+checkpoint_every: 50000
+keep_checkpoints: 2
+td3:
+  hidden_sizes:
+  - 256
+  - 256
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  batch_size: 256
+  discount: 0.99
+  tau: 0.005
+  policy_noise: 0.2
+  noise_clip: 0.5
+  policy_delay: 2
+  buffer_capacity: 1000000
+  learning_starts: 10000
+  random_steps: 0
+  sample_chunk: 1000
+  device: cpu
+  torch_threads: 1
+  precision: float32
+  cuda_graphs: false
+pso:
+  w: 0.0
+  c1: 1.0
+  c2: 1.0
+  interval_stage1: 10000
+  interval_stage2: 1000
+terl:
+  pop_size: 5
+  ratio: 0.25
+  sigma: 0.1
+  test_every: 5000
+  test_episodes: 5
+  copy_rule: own_best
+resources:
+  cpus_per_individual: 0.18
+  gpus_per_individual: 0.0
+  cpus_buffer: 0.0
+  placement: SPREAD
+  stage2_threads: 1
+rllib:
+  num_env_runners: 0
+  num_envs_per_env_runner: 1
+  cpus_per_env_runner: 1.0
+  num_learners: 0
+  cpus_per_learner: 1.0
+  gpus_per_learner: 0.0
+  cpus_main: 1.0
+  torch_threads: 1
+  train_batch_size: null
+  minibatch_size: null
+  num_epochs: null
+  lr: null
+  learning_starts: null
+  updates_per_step: 1.0
+  replay_capacity: null
+  replay: uniform
+  hidden_sizes: null
+erl:
+  pop_size: 10
+  elite_fraction: null
+  num_evals: null
+  synch_period: null
+  tournament_size: 3
+  crossover_prob: 0.0
+  mutation_prob: 0.9
+  mut_strength: 0.05
+  mut_fraction: 0.1
+  super_mut_strength: 10.0
+  super_mut_prob: 0.05
+  reset_prob: 0.05
+  weight_clamp: 1000000.0
+  rl_sigma: 0.1
+  actor: td3
+cemrl:
+  pop_size: 10
+  n_grad: null
+  parents: null
+  sigma_init: 0.001
+  damp: 0.001
+  damp_limit: 1.0e-05
+  damp_tau: 0.95
+  elitism: false
+  antithetic: null
+  n_episodes: 1
+pderl:
+  pop_size: 10
+  elite_fraction: null
+  num_evals: null
+  synch_period: null
+  tournament_size: 3
+  crossover_prob: 0.0
+  mutation_prob: 0.9
+  mutation_mag: 0.05
+  mutation_batch_size: 256
+  sensitivity_floor: 0.01
+  genetic_memory: 8000
+  distil_epochs: 12
+  distil_batch_size: 128
+  distil_lr: 0.001
+  rl_sigma: 0.1
+  actor: td3
+erl_re2:
+  pop_size: 5
+  elite_fraction: 0.2
+  num_evals: 1
+  synch_period: null
+  theta: 0.5
+  time_steps: 200
+  tournament_size: 3
+  crossover_prob: 0.0
+  mutation_prob: 0.9
+  mut_strength: 0.1
+  super_mut_strength: 10.0
+  prob_reset_and_sup: 0.05
+  frac: 0.7
+  weight_clamp: 1000000.0
+  K: 1
+  actor_alpha: 1.0
+  ea_actor_alpha: 1.0
+  pr: 64
+  encoder_sizes:
+  - 400
+  - 300
+  critic_sizes:
+  - 400
+  - 300
+  pevfa_sizes:
+  - 400
+  - 300
+  layer_norm: true
+  lr: 0.001
+  batch_size: 128
+  discount: 0.99
+  tau: 0.005
+  policy_noise: 0.2
+  noise_clip: 0.5
+  policy_delay: 2
+  grad_clip: 10.0
+  train_min_buffer: 5000
+  rl_sigma: 0.1
