@@ -210,8 +210,8 @@ def train(
         except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
             if not any(run_dir.iterdir()):
                 run_dir.rmdir()  # nothing was written: leave no empty run folder behind
-            raise RuntimeError(f"{start_failure(exc)}: retry, pass address= of a running cluster, "
-                               "or train(..., local=True)") from exc
+            raise RuntimeError(start_failure(exc, "retry, pass address= of a running cluster, "
+                                                "or train(..., local=True)")) from exc
 
     on_events = None
     if progress is not None:

@@ -35,11 +35,12 @@ def init_ray(address: str | None, num_cpus: int) -> None:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=True)
 
 
-def start_failure(exc: BaseException) -> str:
+def start_failure(exc: BaseException, fix: str = "retry, or pass --address of a running cluster") -> str:
     """The one line a driver prints when :func:`init_ray` raised: ``Ray did not start (<the
-    exception's first line>)``, to which each driver adds what its user can do next."""
+    exception's first line>): <fix>``; ``fix`` is what its user can do next (the CLIs' by
+    default; ``train()`` names its own arguments)."""
     first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-    return f"Ray did not start ({first})"
+    return f"Ray did not start ({first}): {fix}"
 
 
 __all__ = ["cluster_address", "init_ray", "start_failure"]

@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
         if prep.resume_from is None and prep.run_dir.is_dir() and not any(prep.run_dir.iterdir()):
             prep.run_dir.rmdir()  # nothing was written: leave no empty run folder behind
-        print(f"error: {start_failure(exc)}: retry, or pass --address of a running cluster", file=sys.stderr)
+        print(f"error: {start_failure(exc)}", file=sys.stderr)
         return 3
     try:
         summary = execute(prep, progress=not args.no_progress and sys.stderr.isatty(),

@@ -710,7 +710,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         init_ray(args.address, args.num_cpus)
     except Exception as exc:  # noqa: BLE001 - e.g. a node that timed out during startup
-        print(f"error: {start_failure(exc)}: retry, or pass --address of a running cluster", file=sys.stderr)
+        print(f"error: {start_failure(exc)}", file=sys.stderr)
         return 3
     try:
         run_rllib(cfg, run_dir, resume_from=resume_from, progress=not args.no_progress and sys.stderr.isatty(),

@@ -365,3 +365,19 @@ def test_the_run_folder_is_let_go_when_the_run_fails(tmp_path):
         execute(Prepared(cfg, run, run / "checkpoints" / "step_0000001000", 0), progress="off", local=True)
     assert not isinstance(exc.value, ConfigError) or "being written" not in str(exc.value)
     os.close(hold_run_dir(run))  # free again
+
+
+def test_train_says_how_to_go_on_when_ray_does_not_start_and_leaves_no_run_folder(tmp_path, monkeypatch):
+    import terl_ray.service.driver as driver
+    from terl_ray import api
+
+    def no_ray(*_a, **_k):
+        raise RuntimeError("The current node timed out during startup.\nmore detail")
+
+    monkeypatch.setattr(driver, "init_ray", no_ray)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(RuntimeError) as err:
+        api.train("Pendulum-v1", total_steps=2000, out=tmp_path / "r")
+    assert str(err.value) == ("Ray did not start (The current node timed out during startup.): retry, "
+                              "pass address= of a running cluster, or train(..., local=True)")
+    assert not (tmp_path / "r").exists()
